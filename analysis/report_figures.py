@@ -84,7 +84,8 @@ def _section_edges(course: pd.DataFrame) -> list[tuple[float, int]]:
     ids = course["section"].to_numpy()
     t = course["t"].to_numpy()
     change = np.flatnonzero(np.diff(ids) != 0) + 1
-    return [(float(t[k]), int(ids[k])) for k in change]
+    first = [(float(t[0]), int(ids[0]))] if ids.size and ids[0] else []
+    return first + [(float(t[k]), int(ids[k])) for k in change]
 
 
 def mean_cr_figure(block: str, courses: dict[str, pd.DataFrame], pr_means: dict[str, float],
