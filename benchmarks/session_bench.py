@@ -66,7 +66,8 @@ from ratings.messages import (
     vehicle_message,
 )
 from ratings.metadata import TrialMetadata
-from ratings.recorder import Recorder, record_run
+from ratings.recorder import Recorder
+from ratings.run_recording import record_run
 from ratings.topics import ACTUATORS, COMMAND, CONTINUOUS, CUES, VEHICLE
 from study._emulator_process import EmulatorProcess
 from study.batch import run_synthetic_sessions

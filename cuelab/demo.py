@@ -97,7 +97,7 @@ def _stand_in_motion(study) -> None:
     from mca_runtime.simulator import load_simulator
     from mca_runtime.workspace import check_workspace
     from ratings.metadata import TrialMetadata
-    from ratings.recorder import record_run
+    from ratings.run_recording import record_run
 
     for condition, path in study.missing_motion_files():
         manoeuvre = next(b.manoeuvre for b in study.protocol.blocks if condition in b.conditions)

@@ -1,4 +1,4 @@
-"""Crash-safe MCAP recorder of one trial, and a batch helper for computed runs.
+"""Crash-safe MCAP recorder of one trial.
 
 The :class:`Recorder` writes every message as it arrives into zstd-compressed MCAP chunks that
 hold at most ``chunk_seconds`` (1 s) of simulation time: when a message's time enters the next
@@ -31,16 +31,15 @@ import math
 import os
 import queue
 import threading
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import Any, Protocol
+from typing import Any
 
 import numpy as np
 from mcap import __version__ as mcap_version
 from mcap.well_known import MessageEncoding, SchemaEncoding
 from numpy.typing import ArrayLike
 
-from mca_runtime.motion import SimMotion, VehicleMotion
 from ratings._decode import check_message
 from ratings._mcap_writer import McapWriter
 from ratings.exceptions import (
@@ -51,27 +50,15 @@ from ratings.exceptions import (
     RecordingWriteError,
 )
 from ratings.knob import KnobCalibration
-from ratings.messages import (
-    actuators_message,
-    command_message,
-    cues_message,
-    diagnostics_message,
-    event_message,
-    vehicle_message,
-)
+from ratings.messages import event_message
 from ratings.metadata import TRIAL_RECORD, Attachment, TrialMetadata, software_version
 from ratings.samples import EncodedSamples, sample_layout
 from ratings.topics import (
-    ACTUATORS,
-    COMMAND,
     CONTINUOUS,
-    CUES,
-    DIAGNOSTICS,
     EVENTS,
     POSTHOC,
     SECTION,
     TOPICS,
-    VEHICLE,
     Topic,
     encode_message,
     json_schema,
@@ -79,7 +66,7 @@ from ratings.topics import (
     t_to_ns,
 )
 
-__all__ = ["FORMAT_VERSION", "ActuatorArrays", "CueArrays", "Recorder", "record_run"]
+__all__ = ["FORMAT_VERSION", "Recorder"]
 
 FORMAT_VERSION = "1"
 """Version of the recording format, stored as ``format_version`` in the ``trial`` record."""
@@ -487,136 +474,3 @@ def _fsync_directory(folder: Path) -> None:
         os.fsync(fd)
     finally:
         os.close(fd)
-
-
-# --- batch helper ----------------------------------------------------------------------------
-
-
-class CueArrays(Protocol):
-    """Cues over time, e.g. ``mca_runtime.kinematics.Cues``: ``f``, ``omega`` (N, 3)."""
-
-    f: np.ndarray
-    omega: np.ndarray
-
-
-class ActuatorArrays(Protocol):
-    """Actuator states over time, e.g. ``mca_runtime.actuators.ActuatorStates``."""
-
-    tripod_length: np.ndarray
-    tripod_vel: np.ndarray
-    tripod_acc: np.ndarray
-    hexapod_length: np.ndarray
-    hexapod_vel: np.ndarray
-    hexapod_acc: np.ndarray
-
-
-def _shaped(name: str, value: Any, shape: tuple[int, ...], dtype: Any = float) -> np.ndarray:
-    array = np.asarray(value, dtype=dtype)
-    if array.shape != shape:
-        raise MessageError(f"{name}: expected shape {shape}, got {array.shape}")
-    return array
-
-
-def _event_fields(event: Any) -> tuple[float, str, Mapping[str, Any]]:
-    if isinstance(event, Mapping):
-        return float(event["t"]), str(event["kind"]), event.get("detail") or {}
-    return float(event.t), str(event.kind), getattr(event, "detail", None) or {}
-
-
-def record_run(
-    path: str | Path,
-    metadata: TrialMetadata,
-    vehicle: VehicleMotion,
-    sim: SimMotion,
-    cues: CueArrays,
-    actuators: ActuatorArrays,
-    in_limits: ArrayLike,
-    events: Iterable[Any] = (),
-    diagnostics: Sequence[Mapping[str, Any]] | None = None,
-    *,
-    attachments: Sequence[Attachment] = (),
-    progress: bool = False,
-) -> Path:
-    """Record a whole computed run (``cuelab mca run``) into one MCAP file, in time order.
-
-    Parameters
-    ----------
-    path : str or Path
-        The file to create (never overwritten).
-    metadata : TrialMetadata
-        Trial metadata (``extra`` may name the MCA and manoeuvre).
-    vehicle : VehicleMotion
-        Vehicle reference, N samples; its ``t`` is the trial time.
-    sim : SimMotion
-        Simulator command on the same time grid.
-    cues : CueArrays
-        ``f`` [m/s²], ``omega`` [rad/s], shape (N, 3), at the CRP in frame H.
-    actuators : ActuatorArrays
-        Tripod (N, 3) and hexapod (N, 6) lengths [m], velocities [m/s], accelerations [m/s²].
-    in_limits : array_like of bool, shape (N,)
-        Whether every actuator and DoF is within its limits per sample.
-    events : iterable
-        Mappings ``{"t", "kind", "detail"}`` or objects with those attributes (e.g.
-        :class:`ratings.messages.TrialEvent`); written after the samples at or before their time.
-    diagnostics : sequence of Mapping, optional
-        One dict per step with ``step_ms`` [ms] and scalar extras.
-    attachments : sequence of Attachment
-        Files to store (e.g. the simulator definition).
-    progress : bool
-        Show a tqdm progress bar on stderr.
-
-    Returns
-    -------
-    Path
-        The recording.
-    """
-    n = vehicle.n
-    if sim.n != n or not np.allclose(sim.t, vehicle.t, rtol=0.0, atol=1e-9):
-        raise MessageError(f"sim: expected the {n} sample times of the vehicle motion")
-    f = _shaped("cues.f", cues.f, (n, 3))
-    omega = _shaped("cues.omega", cues.omega, (n, 3))
-    legs = [
-        _shaped(f"actuators.{name}", getattr(actuators, name), (n, width))
-        for name, width in (
-            ("tripod_length", 3),
-            ("tripod_vel", 3),
-            ("tripod_acc", 3),
-            ("hexapod_length", 6),
-            ("hexapod_vel", 6),
-            ("hexapod_acc", 6),
-        )
-    ]
-    limits = _shaped("in_limits", in_limits, (n,), bool)
-    if diagnostics is not None and len(diagnostics) != n:
-        raise MessageError(f"diagnostics: expected {n} per-step dicts, got {len(diagnostics)}")
-    pending = sorted((_event_fields(e) for e in events), key=lambda e: e[0])
-    steps = range(n)
-    if progress:
-        from tqdm import tqdm
-
-        steps = tqdm(steps, desc=f"recording {Path(path).name}", unit="step", leave=False)
-    next_event = 0
-    with Recorder(path, metadata, attachments=attachments) as recorder:
-        for k in steps:
-            t = float(vehicle.t[k])
-            while next_event < len(pending) and pending[next_event][0] < t:
-                recorder.write(EVENTS, event_message(*pending[next_event]))
-                next_event += 1
-            recorder.write(VEHICLE, vehicle_message(vehicle.sample(k)))
-            recorder.write(COMMAND, command_message(sim.command(k)))
-            recorder.write(CUES, cues_message(t, f[k], omega[k]))
-            recorder.write(ACTUATORS, actuators_message(t, *(leg[k] for leg in legs), limits[k]))
-            if diagnostics is not None:
-                recorder.write(DIAGNOSTICS, _diagnostics(diagnostics[k], t))
-        for event in pending[next_event:]:
-            recorder.write(EVENTS, event_message(*event))
-    return Path(path)
-
-
-def _diagnostics(step: Mapping[str, Any], t: float) -> dict[str, Any]:
-    if "t" in step and float(step["t"]) != t:
-        raise MessageError(f"diagnostics: step at t = {t!r} s carries t = {step['t']!r}")
-    if "step_ms" not in step:
-        raise MessageError(f"diagnostics: step at t = {t!r} s has no step_ms")
-    extra = {k: v for k, v in step.items() if k not in ("t", "step_ms")}
-    return diagnostics_message(t, step["step_ms"], **extra)

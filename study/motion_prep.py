@@ -6,7 +6,7 @@ An open-loop trial plays a simulator motion known before the drive (thesis ch. 6
 * a computed MCA (``filt``, ``mpc``, ``opt``, ``off``, ``hyb``): :func:`mca_runtime.mca.make_mca`
   with the condition's parameters is stepped over the manoeuvre
   (:func:`mca_runtime.mca.run_streaming`) and the run is recorded with
-  :func:`ratings.recorder.record_run` as ``DIR/motion/<condition>_<manoeuvre>.mcap`` — a
+  :func:`ratings.run_recording.record_run` as ``DIR/motion/<condition>_<manoeuvre>.mcap`` — a
   valid trial recording (command, cues, actuators, events, diagnostics) that can be replayed.
   It is written under a temporary name and renamed into place, under a lock, so concurrent
   sessions compute it once and a crash never leaves a half cache; or
@@ -56,7 +56,7 @@ from ratings.exceptions import RatingsError
 from ratings.messages import actuators_columns, command_columns, cues_columns, vehicle_columns
 from ratings.metadata import TrialMetadata
 from ratings.reader import read_recording
-from ratings.recorder import record_run
+from ratings.run_recording import record_run
 from ratings.samples import EncodedSamples
 from ratings.topics import ACTUATORS, COMMAND, CUES, EVENTS, VEHICLE
 from study._files import file_sha256, fsync_directory

@@ -10,11 +10,12 @@ state it sends back with a command:
   diagnostics of the computation are in the motion file the recording names
   (metadata ``motion_file``, ``motion_sha256``); the MCA's events are copied at their times.
   In a fast session the simulator sends blocks of samples (lockstep blocks): each block is
-  answered with one command block and recorded with arrays (:meth:`_Drive.sample_block`:
-  the same messages, events and console interaction as sample by sample, in segments cut at
-  section changes, typed keys and second boundaries); the vehicle, command, cue and
-  actuator messages are the motion's pre-encoded ones wherever the values are bit for bit
-  the same (:attr:`study.motion_prep.PreparedMotion.telemetry`);
+  answered with one command block and recorded with arrays
+  (:meth:`study._drive.Drive.sample_block`: the same messages, events and console
+  interaction as sample by sample, in segments cut at section changes, typed keys and second
+  boundaries); the vehicle, command, cue and actuator messages are the motion's pre-encoded
+  ones wherever the values are bit for bit the same
+  (:attr:`study.motion_prep.PreparedMotion.telemetry`);
 * **closed loop** — a live MCA stepped by the 100 Hz runner
   (:func:`mca_runtime.runner.run`; real time with the deadline fallback, or synchronous in a
   fast synthetic session, where the simulator runs in lockstep).
@@ -37,7 +38,6 @@ simulator stops following (HOLD after a limit fault, e-stop), or when the link t
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -46,43 +46,21 @@ from typing import Any
 import numpy as np
 
 from mca_runtime.actuators import actuator_sample
-from mca_runtime.bridge import Bridge, ReceivedBlock, ReceivedVehicle
-from mca_runtime.bridge_protocol import SimulatorState
+from mca_runtime.bridge import Bridge, ReceivedVehicle
 from mca_runtime.exceptions import BridgeError, BridgeTimeout
 from mca_runtime.kinematics import cues_sample
-from mca_runtime.mca import McaEvent, StreamingMca
+from mca_runtime.mca import StreamingMca
 from mca_runtime.motion import VehicleMotion
 from mca_runtime.runner import RunnerConfig, TickRecord
 from mca_runtime.runner import run as run_loop
 from mca_runtime.simulator import SimulatorDefinition
 from mca_runtime.workspace import check_sample
-from ratings.inputs import PosthocRating, SectionRating
-from ratings.knob import Knob, KnobCalibration, KnobSource, UdpKnobSource
-from ratings.messages import (
-    actuators_columns,
-    actuators_message,
-    command_columns,
-    command_message,
-    cues_columns,
-    cues_message,
-    diagnostics_message,
-    event_message,
-    vehicle_columns,
-    vehicle_message,
-)
+from ratings.knob import KnobCalibration, KnobSource
+from ratings.messages import event_message
 from ratings.metadata import Attachment, TrialMetadata
 from ratings.recorder import Recorder
-from ratings.topics import (
-    ACTUATORS,
-    COMMAND,
-    CONTINUOUS,
-    CUES,
-    DIAGNOSTICS,
-    EVENTS,
-    POSTHOC,
-    SECTION,
-    VEHICLE,
-)
+from ratings.topics import EVENTS
+from study._drive import Drive, DriveAbortError
 from study._files import file_sha256
 from study.console import Console
 from study.folder import PROTOCOL_NAME, Study
@@ -91,9 +69,6 @@ from study.records import TrialRecord
 from study.synthetic import SyntheticTrial, omi_channels
 
 __all__ = ["TrialContext", "TrialOutcome", "knob_calibration", "run_trial"]
-
-_STOPPED = (SimulatorState.HOLD, SimulatorState.ESTOP)
-
 
 @dataclass(frozen=True)
 class TrialContext:
@@ -175,263 +150,10 @@ class TrialOutcome:
     simulator_lost: bool = False
 
 
-class _AbortError(Exception):
-    """Ends a drive early (internal)."""
-
-    def __init__(self, reason: str | None, detail: str, lost: bool = False) -> None:
-        super().__init__(detail)
-        self.reason, self.detail, self.lost = reason, detail, lost
-
-
-class _ForwardedKnob:
-    """The knob value the driving simulation forwards with each vehicle state."""
-
-    def __init__(self) -> None:
-        self.raw: float | None = None
-
-    def read(self, t: float) -> float | None:
-        return self.raw
-
-
-class _Drive:
-    """The live state of one drive: recorder, sections, ratings, abort request."""
-
-    def __init__(self, ctx: TrialContext, recorder: Recorder) -> None:
-        self.ctx, self.rec = ctx, recorder
-        trial = ctx.trial
-        self.code = trial.code
-        self.wants_cr = "CR" in trial.ratings
-        self.rated = set(trial.sections) if "SPR" in trial.ratings else set()
-        self.names = ctx.vehicle.section_names
-        self.section = 0
-        self.station = 0.0
-        self.forwarded = _ForwardedKnob() if ctx.knob_source is None else None
-        source = ctx.knob_source if ctx.knob_source is not None else self.forwarded
-        self.knob = Knob(source, knob_calibration(ctx.study)) if self.wants_cr else None
-        self.knob_value: float | None = None
-        self.spr: dict[int, tuple[int, int]] = {}  # section -> (store rating id, record number)
-        self.pr: tuple[int, int] | None = None
-        self.abort_requested = False
-        self.events: list[tuple[float, str, dict]] = []
-        self.t = 0.0
-        self.samples = 0
-        self.upcoming = 0  # open loop: index of the motion's next event to copy
-        self.bar = None if ctx.progress is None else ctx.progress(ctx.vehicle.n, trial.code)
-
-    # -- events ------------------------------------------------------------------------------
-
-    def event(self, t: float, kind: str, **detail: Any) -> None:
-        self.events.append((t, kind, detail))
-
-    def mca_events(self, events: list[McaEvent]) -> None:
-        for e in events:
-            self.events.append((e.t, e.kind, dict(e.detail)))
-
-    def flush_events(self) -> None:
-        # A link event is never later than the last sample recorded: states received after
-        # an abort (or the rest of its block) are not part of the drive.
-        for e in self.ctx.bridge.drain_events():
-            self.events.append((min(e.t, self.t), e.kind, dict(e.detail)))
-        if isinstance(self.ctx.knob_source, UdpKnobSource):
-            for gap in self.ctx.knob_source.take_gaps():
-                self.events.append((gap.t, "knob_datagram_gap", gap.event_detail()))
-        self.events.sort(key=lambda e: e[0])
-        for t, kind, detail in self.events:
-            self.rec.write(EVENTS, event_message(max(t, 0.0), kind, detail))
-        self.events.clear()
-
-    # -- one sample ----------------------------------------------------------------------------
-
-    def sample(self, received: ReceivedVehicle, command: Any, f: Any, omega: Any,
-               actuators: Any, in_limits: bool, diagnostics: dict[str, Any] | None) -> None:
-        s = received.sample
-        t = s.t
-        if self.samples == 0:
-            self.event(t, "trial_start")
-        self.t = t
-        rec = self.rec
-        rec.write(VEHICLE, vehicle_message(s))
-        rec.write(COMMAND, command_message(command))
-        rec.write(CUES, cues_message(t, f, omega))
-        rec.write(ACTUATORS, actuators_message(t, *actuators, in_limits))
-        if diagnostics is not None:
-            extra = {k: v for k, v in diagnostics.items() if k not in ("t", "step_ms")}
-            rec.write(DIAGNOSTICS, diagnostics_message(t, diagnostics["step_ms"], **extra))
-        if self.knob is not None:
-            if self.forwarded is not None:
-                raw = received.knob_raw
-                self.forwarded.raw = None if math.isnan(raw) else raw
-            knob = self.knob.sample(t)
-            self.knob_value = knob.value
-            rec.write(CONTINUOUS, knob.message())
-        if self.ctx.rater is not None and self.ctx.prepared is None:
-            self.ctx.rater.observe(omi_channels(s.f, s.omega, f, omega), s.section)
-        self._sections(s.section, t, s.s)
-        self.station = s.s
-        self.samples += 1
-        if self.bar is not None:
-            self.bar.update(1)
-        self.flush_events()
-        self._interact(t)
-        self._check_following()
-
-    def _sections(self, section: int, t: float, station: float) -> None:
-        if section == self.section:
-            return
-        previous, self.section = self.section, section
-        if previous:
-            self.exit_section(previous, t, station)
-        if section:
-            self.event(t, "section_enter", section=section, name=self._name(section),
-                       s=station)
-
-    def exit_section(self, section: int, t: float, station: float, *,
-                     final: bool = False) -> None:
-        self.event(t, "section_exit", section=section, name=self._name(section), s=station)
-        if section not in self.rated:
-            return
-        self.event(t, "spr_prompt", section=section)
-        self.flush_events()
-        if self.ctx.fast or final:
-            self.ctx.console.ask_section(self.code, section, self._name(section),
-                                         lambda value: self.record_section(section, value))
-        else:
-            self.ctx.console.announce_section(self.code, section, self._name(section))
-
-    def _name(self, section: int) -> str:
-        return self.names[section - 1] if 0 < section <= len(self.names) else ""
-
-    def _interact(self, t: float) -> None:
-        console = self.ctx.console
-        if not self.ctx.fast:
-            console.live(t, self.ctx.vehicle.duration, self.knob_value, knob=self.wants_cr)
-        action = console.poll(t)
-        if action is not None:
-            self._act(action)
-
-    def _act(self, action: tuple[str, Any]) -> None:
-        kind, value = action
-        if kind == "abort":
-            self.abort_requested = True
-        elif kind in ("section", "correct"):
-            section, rating = value
-            if kind == "correct" and section not in self.spr:
-                self.ctx.console.say(f"  no SPR of section {section} to correct yet")
-                return
-            self.record_section(section, rating)
-
-    def _check_following(self) -> None:
-        state = self.ctx.bridge.simulator_state
-        if state in _STOPPED:
-            faults = self.ctx.bridge.faults
-            why = faults[-1].text if faults else "no fault reported"
-            raise _AbortError("technical", f"simulator stopped following ({state.name}): {why}")
-
-    # -- a block of samples (fast open loop) ---------------------------------------------------
-
-    def keys(self, t: np.ndarray) -> tuple[int, dict[int, tuple[str, Any]]]:
-        """Poll the console at each sample time of a block, as the per-sample loop does.
-
-        Returns how many samples the drive takes from the block (up to and including one
-        where abort is typed) and the other actions by sample index.
-        """
-        actions = {}
-        for i, ti in enumerate(t.tolist()):
-            action = self.ctx.console.poll(ti)
-            if action is None:
-                continue
-            actions[i] = action
-            if action[0] == "abort":
-                return i + 1, actions
-        return t.shape[0], actions
-
-    def sample_block(self, block: ReceivedBlock, n: int, prepared: PreparedMotion,
-                     actions: dict[int, tuple[str, Any]]) -> None:
-        """Record the first ``n`` samples of a block answered with the motion's commands.
-
-        The same messages, events and console interaction as :meth:`sample` for each: the
-        block is written in segments that end at a section change, a typed key or the last
-        sample of a second, and after each segment its events are written and the section
-        change or key is handled, as after that sample.
-        """
-        records, k0 = block.records[:n], block.seq
-        t, section = records["t"], records["section"]
-        before = np.concatenate(([self.section], section[:-1]))
-        second = np.floor(t)
-        ends = set(np.flatnonzero(section != before).tolist()) | set(actions) | {n - 1}
-        ends |= set((np.flatnonzero(second[1:] != second[:-1])).tolist())
-        start, upcoming = 0, self.upcoming
-        events = prepared.events
-        for end in sorted(ends):
-            while upcoming < len(events) and events[upcoming].t <= t[end]:
-                self.mca_events([events[upcoming]])
-                upcoming += 1
-            if self.samples == 0:
-                self.event(float(t[0]), "trial_start")
-            self._write_segment(records[start:end + 1], k0 + start, prepared)
-            self.t, self.station = float(t[end]), float(records["s"][end])
-            self._sections(int(section[end]), self.t, self.station)
-            self.samples += end + 1 - start
-            if self.bar is not None:
-                self.bar.update(end + 1 - start)
-            self.flush_events()
-            if end in actions:
-                self._act(actions[end])
-            start = end + 1
-        self.upcoming = upcoming
-        self._check_following()
-
-    def _write_segment(self, records: np.ndarray, k: int, prepared: PreparedMotion) -> None:
-        sim, a = prepared.sim, prepared.actuators
-        t, stop = records["t"], k + records.shape[0]
-        blocks = {
-            VEHICLE: vehicle_columns(t, records["f"], records["omega"], records["p"],
-                                     records["heading"], records["speed"], records["s"],
-                                     records["section"]),
-            COMMAND: command_columns(sim.t[k:stop], sim.pos[k:stop], sim.vel[k:stop],
-                                     sim.acc[k:stop]),
-            CUES: cues_columns(t, prepared.cue_f[k:stop], prepared.cue_omega[k:stop]),
-            ACTUATORS: actuators_columns(
-                t, a.tripod_length[k:stop], a.tripod_vel[k:stop], a.tripod_acc[k:stop],
-                a.hexapod_length[k:stop], a.hexapod_vel[k:stop], a.hexapod_acc[k:stop],
-                prepared.in_limits[k:stop]),
-        }
-        if self.knob is not None:
-            blocks[CONTINUOUS] = self.knob.sample_block(t)
-            value = blocks[CONTINUOUS]["value"][-1]
-            self.knob_value = None if math.isnan(value) else float(value)
-        cached = {name: (encoded, k) for name, encoded in prepared.telemetry.items()}
-        self.rec.write_block(blocks, cached)
-
-    # -- ratings -------------------------------------------------------------------------------
-
-    def record_section(self, section: int, value: float) -> None:
-        previous = self.spr.get(section)
-        entry = SectionRating(self.rec.last_t, section, value, self.ctx.entered_by,
-                              replaces=None if previous is None else previous[1])
-        record = self.rec.write(SECTION, entry.message())
-        stored = self.ctx.study.record_section_rating(
-            self.ctx.trial.participant, section, value, entered_by=self.ctx.entered_by,
-            replaces=None if previous is None else previous[0])
-        self.spr[section] = (stored.id, record)
-
-    def record_posthoc(self, value: float) -> None:
-        entry = PosthocRating(self.rec.last_t, value, self.ctx.entered_by)
-        record = self.rec.write(POSTHOC, entry.message())
-        stored = self.ctx.study.record_posthoc(
-            self.ctx.trial.participant, value, entered_by=self.ctx.entered_by,
-            replaces=None if self.pr is None else self.pr[0])
-        self.pr = (stored.id, record)
-
-    def close_bar(self) -> None:
-        if self.bar is not None:
-            self.bar.close()
-
-
 # -- the two loops -------------------------------------------------------------------------------
 
 
-def _open_loop(drive: _Drive, prepared: PreparedMotion) -> None:
+def _open_loop(drive: Drive, prepared: PreparedMotion) -> None:
     bridge = drive.ctx.bridge
     sim, states = prepared.sim, prepared.actuators
     events = prepared.events
@@ -447,7 +169,7 @@ def _open_loop(drive: _Drive, prepared: PreparedMotion) -> None:
                      states.sample(k), bool(prepared.in_limits[k]), None)
 
 
-def _open_loop_blocks(drive: _Drive, prepared: PreparedMotion) -> None:
+def _open_loop_blocks(drive: Drive, prepared: PreparedMotion) -> None:
     """Play the motion in a fast session: blocks of samples in, command blocks out."""
     bridge, sim = drive.ctx.bridge, prepared.sim
     while not drive.abort_requested and (block := bridge.receive_block()) is not None:
@@ -462,15 +184,15 @@ def _open_loop_blocks(drive: _Drive, prepared: PreparedMotion) -> None:
 def _check_index(prepared: PreparedMotion, k: int, n: int) -> None:
     if k + n > prepared.sim.n:
         last = "" if n == 1 else f"-{k + n - 1}"
-        raise _AbortError("technical", f"the simulator sent vehicle state {k}{last}; the motion "
-                          f"of {prepared.condition} has {prepared.sim.n} samples (another "
-                          "manoeuvre?)")
+        raise DriveAbortError("technical", f"the simulator sent vehicle state {k}{last}; the "
+                              f"motion of {prepared.condition} has {prepared.sim.n} samples "
+                              "(another manoeuvre?)")
 
 
 class _VehicleFeed:
     """The runner's source: every vehicle state in lockstep, the newest one in real time."""
 
-    def __init__(self, drive: _Drive, lockstep: bool) -> None:
+    def __init__(self, drive: Drive, lockstep: bool) -> None:
         self.drive, self.lockstep = drive, lockstep
         self.bridge = drive.ctx.bridge
         self.received: ReceivedVehicle | None = None
@@ -493,7 +215,7 @@ class _VehicleFeed:
         return received.sample
 
 
-def _closed_loop(drive: _Drive, mca: StreamingMca) -> None:
+def _closed_loop(drive: Drive, mca: StreamingMca) -> None:
     ctx = drive.ctx
     feed = _VehicleFeed(drive, lockstep=ctx.fast)
     definition = ctx.definition
@@ -569,13 +291,13 @@ def run_trial(ctx: TrialContext) -> TrialOutcome:
                              attempt=trial.attempt, loop=trial.loop, ratings=trial.ratings,
                              duration_s=ctx.vehicle.duration)
     with recorder:
-        drive = _Drive(ctx, recorder)
+        drive = Drive(ctx, recorder)
         outcome = _drive(ctx, drive)
     return TrialOutcome(outcome.aborted, outcome.reason, outcome.detail, path,
                         file_sha256(path), outcome.simulator_lost)
 
 
-def _drive(ctx: TrialContext, drive: _Drive) -> TrialOutcome:
+def _drive(ctx: TrialContext, drive: Drive) -> TrialOutcome:
     bridge = ctx.bridge
     path = drive.rec.path
     if ctx.rater is not None and ctx.prepared is not None:
@@ -598,18 +320,18 @@ def _drive(ctx: TrialContext, drive: _Drive) -> TrialOutcome:
         if drive.abort_requested:
             drive.flush_events()
             reason = ctx.console.ask_abort_reason(ctx.trial.code)
-            raise _AbortError(reason, f"aborted by the leader ({reason})")
+            raise DriveAbortError(reason, f"aborted by the leader ({reason})")
         if not bridge.drive_finished:
-            raise _AbortError("technical", "the simulator stopped sending vehicle states after "
+            raise DriveAbortError("technical", "the simulator stopped sending vehicle states after "
                               f"{drive.samples} samples without finishing the drive")
-    except _AbortError as stop:
+    except DriveAbortError as stop:
         return _aborted(drive, stop.reason, stop.detail, path, stop.lost)
     except BridgeTimeout as error:
         return _aborted(drive, "technical", f"simulator link timed out: {error}", path, True)
     except BridgeError as error:
         return _aborted(drive, "technical", f"simulator link failed: {error}", path, True)
     for section in ctx.console.open_sections():  # announced while driving, not yet answered
-        ctx.console.ask_section(ctx.trial.code, section, drive._name(section),
+        ctx.console.ask_section(ctx.trial.code, section, drive.section_name(section),
                                 lambda value, s=section: drive.record_section(s, value))
     if drive.section:  # the drive ended inside a section: it is left now
         drive.exit_section(drive.section, drive.t, drive.station, final=True)
@@ -620,7 +342,7 @@ def _drive(ctx: TrialContext, drive: _Drive) -> TrialOutcome:
     return TrialOutcome(False, None, "", path, "")
 
 
-def _aborted(drive: _Drive, reason: str, detail: str, path: Path, lost: bool) -> TrialOutcome:
+def _aborted(drive: Drive, reason: str, detail: str, path: Path, lost: bool) -> TrialOutcome:
     drive.event(drive.t, "abort", reason=reason, note=detail)
     try:
         drive.flush_events()

@@ -5,7 +5,7 @@ The MCA (:func:`mca_runtime.mca.make_mca`) is stepped through the manoeuvre samp
 the command with the full kinematics (eq. 2.10, 2.17; :func:`mca_runtime.kinematics.cues`),
 the actuator states with the inverse kinematics and every limit checked
 (:func:`mca_runtime.workspace.check_workspace`); everything goes into one MCAP file
-(:func:`ratings.recorder.record_run`) and a summary is printed: the OMI rms per channel
+(:func:`ratings.run_recording.record_run`) and a summary is printed: the OMI rms per channel
 against the unscaled vehicle reference (Table 4.1), the MCA's events by kind, the peak
 fraction of every kind of limit used, and the step time.
 """
@@ -122,7 +122,7 @@ def _run(args: argparse.Namespace) -> int:
     from mca_runtime.workspace import check_workspace
     from ratings.exceptions import RecordingExistsError, RecordingWriteError
     from ratings.metadata import TrialMetadata
-    from ratings.recorder import record_run
+    from ratings.run_recording import record_run
 
     params = parse_params(args.param, args.reference)
     out: Path = args.out

@@ -22,7 +22,8 @@ from ratings.exceptions import (
 from ratings.messages import TrialEvent
 from ratings.metadata import Attachment, TrialMetadata
 from ratings.reader import RecoveredRecordingWarning, read_recording
-from ratings.recorder import Recorder, record_run
+from ratings.recorder import Recorder
+from ratings.run_recording import record_run
 from tests.ratings.roundtrip import assert_round_trip
 from tests.ratings.trial_data import CALIBRATION, trial_messages
 

@@ -19,7 +19,7 @@ from mca_runtime.simulator import load_simulator
 from mca_runtime.workspace import check_workspace
 from ratings.metadata import TrialMetadata
 from ratings.reader import read_recording
-from ratings.recorder import record_run
+from ratings.run_recording import record_run
 from study.exceptions import MotionPreparationError
 from study.motion_prep import cache_path, mca_params, prepare_motion
 from study.protocol import Condition, load_protocol, resolve_protocol
