@@ -1,10 +1,9 @@
-"""A study folder and the operations the session runner and the CLI perform on it.
+"""An open study folder and the operations the session runner and the CLI perform on it.
 
-``DIR/protocol.toml`` (frozen copy; its sha256 in study.db), ``DIR/study.db`` and
-``DIR/recordings/<participant>/`` (DESIGN.md "Study folder"). Every state change is one
-transaction (:func:`study.store.transaction`) that updates the state and appends its journal
-row together, committed with ``synchronous=FULL`` before the method returns; the transitions
-themselves are the data of :mod:`study.trial_states`.
+Its files are those of :mod:`study.folder_layout` (DESIGN.md "Study folder"). Every state
+change is one transaction (:func:`study.store.transaction`) that updates the state and
+appends its journal row together, committed with ``synchronous=FULL`` before the method
+returns; the transitions themselves are the data of :mod:`study.trial_states`.
 
 Typical runner loop::
 
@@ -19,37 +18,26 @@ Typical runner loop::
 
 from __future__ import annotations
 
-import hashlib
 import json
 import math
-import os
-import secrets
-import shutil
 import sqlite3
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from cuelab import __version__
-from study._files import checked_recording, fsync_directory, write_durably
+from study._files import checked_recording
 from study._rows import TRIALS_OF, Rows, latest, slot_counts
 from study.exceptions import (
     DuplicateParticipantError,
     IllegalTransitionError,
     PlanError,
     RecordingFileError,
-    StudyFolderError,
     TrainingRepeatLimitError,
 )
+from study.folder_layout import DB_NAME, RECORDINGS, create_folder, open_folder
 from study.participants import Demographics, check_participant_id, check_planted
 from study.plan import Plan, build_plan
-from study.protocol import (
-    Condition,
-    Protocol,
-    load_protocol,
-    resolve_protocol,
-    shipped_manoeuvre_exists,
-)
+from study.protocol import Condition, Protocol, shipped_manoeuvre_exists
 from study.randomize import ALGORITHM_VERSION
 from study.records import (
     AbortOutcome,
@@ -59,17 +47,13 @@ from study.records import (
     ResumePoint,
     TrialRecord,
 )
-from study.store import now, open_store, transaction
+from study.store import now, transaction
 from study.trial_states import (
     ABORT_REASONS,
     TRIAL_TRANSITIONS,
 )
 
-__all__ = ["DB_NAME", "PROTOCOL_NAME", "RECORDINGS", "RESERVED_EVENTS", "Study"]
-
-PROTOCOL_NAME = "protocol.toml"
-DB_NAME = "study.db"
-RECORDINGS = "recordings"
+__all__ = ["RESERVED_EVENTS", "Study"]
 RESERVED_EVENTS = frozenset({action for _, action in TRIAL_TRANSITIONS} | {
     "study_created", "enrolled", "repeat", "repeat_refused", "break", "training_inconsistent",
     "dropout_detail"})
@@ -112,49 +96,7 @@ class Study:
             If ``directory`` exists and is not an empty folder.
         """
         directory = Path(directory)
-        if directory.exists() and (not directory.is_dir() or any(directory.iterdir())):
-            raise StudyFolderError(f"{directory}: study folder: expected a new or empty folder, "
-                                   "found existing content (refusing to overwrite a study)")
-        source = resolve_protocol(protocol)
-        checked = load_protocol(source, manoeuvre_exists=manoeuvre_exists)
-        if seed is None:
-            seed = checked.seed.value if checked.seed.policy == "fixed" else secrets.randbits(63)
-        if not 0 <= seed < 2**63:
-            raise StudyFolderError(f"study seed: expected 0 ≤ seed < 2**63, found {seed}")
-        directory.parent.mkdir(parents=True, exist_ok=True)
-        staging = directory.with_name(f".{directory.name}.init-{os.getpid()}")
-        shutil.rmtree(staging, ignore_errors=True)
-        staging.mkdir()
-        try:
-            raw = source.read_bytes()
-            if hashlib.sha256(raw).hexdigest() != checked.sha256:
-                raise StudyFolderError(f"{source}: protocol changed while it was being copied; "
-                                       "run study init again")
-            write_durably(staging / PROTOCOL_NAME, raw)
-            (staging / RECORDINGS).mkdir()
-            conn = open_store(staging / DB_NAME)
-            try:
-                with transaction(conn):
-                    conn.execute(
-                        "INSERT INTO study (singleton, id, title, protocol_sha256, seed, created,"
-                        " software_version) VALUES (1, ?, ?, ?, ?, ?, ?)",
-                        (checked.study_id, checked.title, checked.sha256, seed, now(),
-                         __version__),
-                    )
-                    conn.execute(
-                        "INSERT INTO events (wall_time, kind, detail_json) VALUES (?, ?, ?)",
-                        (now(), "study_created", json.dumps(
-                            {"protocol": str(source), "sha256": checked.sha256, "seed": seed})),
-                    )
-            finally:
-                conn.close()
-            if directory.exists():
-                directory.rmdir()
-            staging.rename(directory)
-            fsync_directory(directory.parent)
-        except BaseException:
-            shutil.rmtree(staging, ignore_errors=True)
-            raise
+        create_folder(protocol, directory, seed=seed, manoeuvre_exists=manoeuvre_exists)
         return cls.open(directory)
 
     @classmethod
@@ -168,27 +110,8 @@ class Study:
             longer has the sha256 recorded at ``study init``.
         """
         directory = Path(directory)
-        for name in (PROTOCOL_NAME, DB_NAME):
-            if not (directory / name).is_file():
-                raise StudyFolderError(f"{directory}: study folder: expected {name} (created by "
-                                       "`cuelab study init`), found none")
-        conn = open_store(directory / DB_NAME)
-        try:
-            row = conn.execute("SELECT protocol_sha256, seed FROM study").fetchone()
-            if row is None:
-                raise StudyFolderError(f"{directory / DB_NAME}: study: expected the study record"
-                                       ", found an empty table")
-            protocol = load_protocol(directory / PROTOCOL_NAME, manoeuvre_exists=None)
-            if protocol.sha256 != row["protocol_sha256"]:
-                raise StudyFolderError(
-                    f"{directory / PROTOCOL_NAME}: sha256: expected {row['protocol_sha256']} "
-                    f"(recorded at study init), found {protocol.sha256}; the frozen protocol "
-                    "must not be edited"
-                )
-        except BaseException:
-            conn.close()
-            raise
-        return cls(directory, conn, protocol, int(row["seed"]))
+        conn, protocol, seed = open_folder(directory)
+        return cls(directory, conn, protocol, seed)
 
     def close(self) -> None:
         """Close the database connection."""
@@ -613,6 +536,3 @@ class Study:
                 cancelled=sum(r["status"] == "cancelled" for r in slots),
             ))
         return out
-
-    # -- internals ---------------------------------------------------------------------------
-

@@ -46,7 +46,8 @@ from study._emulator_process import EmulatorProcess
 from study._files import file_sha256
 from study.console import Console, ConsoleInput, TerminalInput
 from study.exceptions import SessionError, TrainingRepeatLimitError
-from study.folder import PROTOCOL_NAME, Study
+from study.folder import Study
+from study.folder_layout import PROTOCOL_NAME
 from study.motion_prep import PreparedMotion, mca_params, prepare_motion
 from study.protocol import TrainingPhase
 from study.records import TrialRecord

@@ -63,7 +63,8 @@ from ratings.topics import EVENTS
 from study._drive import Drive, DriveAbortError
 from study._files import file_sha256
 from study.console import Console
-from study.folder import PROTOCOL_NAME, Study
+from study.folder import Study
+from study.folder_layout import PROTOCOL_NAME
 from study.motion_prep import PreparedMotion
 from study.records import TrialRecord
 from study.synthetic import SyntheticTrial, omi_channels
