@@ -16,15 +16,13 @@ from study.exceptions import PlanError
 from study.protocol import Block, Protocol
 from study.randomize import ALGORITHM_VERSION, block_order
 
-__all__ = ["Plan", "PlannedTrial", "build_plan"]
+__all__ = ["Plan", "PlannedTrial", "TrialSettings", "build_plan"]
 
 
 @dataclass(frozen=True)
-class PlannedTrial:
-    """One trial slot of a session plan."""
+class TrialSettings:
+    """What a trial slot drives and asks for: fixed by the plan, copied to every attempt."""
 
-    index: int
-    """Position in the session, from 1."""
     phase: str
     """Name of the protocol phase it belongs to."""
     kind: str
@@ -42,6 +40,14 @@ class PlannedTrial:
     """Section ids rated by SPR."""
     break_after_s: float
     """Break after this slot [s] (0: none)."""
+
+
+@dataclass(frozen=True)
+class PlannedTrial(TrialSettings):
+    """One trial slot of a session plan."""
+
+    index: int
+    """Position in the session, from 1."""
     reserve: bool = False
     """An extra training drive, run only if the leader marks the training inconsistent."""
 

@@ -7,6 +7,8 @@ import sqlite3
 from dataclasses import dataclass
 from typing import Any
 
+from study.plan import TrialSettings
+
 __all__ = [
     "AbortOutcome",
     "ParticipantProgress",
@@ -55,8 +57,8 @@ class ParticipantRecord:
 
 
 @dataclass(frozen=True)
-class TrialRecord:
-    """One attempt of one trial slot."""
+class TrialRecord(TrialSettings):
+    """One attempt of one trial slot (its settings are the plan's, :class:`TrialSettings`)."""
 
     id: int
     participant: str
@@ -64,18 +66,6 @@ class TrialRecord:
     """Slot position in the session, from 1."""
     attempt: int
     """1 for the first attempt; a repeat of the slot increments it."""
-    phase: str
-    kind: str
-    """training or trial."""
-    condition: str
-    code: str
-    """Blinded code."""
-    repetition: int
-    loop: str
-    manoeuvre: str
-    ratings: tuple[str, ...]
-    sections: tuple[int, ...]
-    break_after_s: float
     status: str
     abort_reason: str | None
     detail: str

@@ -3,9 +3,9 @@
 from __future__ import annotations
 
 import argparse
-from pathlib import Path
 from typing import TYPE_CHECKING
 
+from study.cli._arguments import add_participant, add_study_folder
 from study.participants import EXPERIENCE, GENDERS
 from study.trial_states import ABORT_REASONS
 
@@ -28,8 +28,8 @@ def register(commands: CommandRegistry) -> None:
             "is printed by blinded code. A duplicate id is refused."
         ),
     )
-    add.add_argument("dir", metavar="DIR", type=Path, help="study folder")
-    add.add_argument("id", metavar="ID", help="pseudonymous participant id")
+    add_study_folder(add)
+    add_participant(add, "pseudonymous participant id")
     add.add_argument("--age", type=int, help="age [years]")
     add.add_argument("--gender", choices=GENDERS, help="gender")
     add.add_argument("--experience", choices=EXPERIENCE,
@@ -50,8 +50,8 @@ def register(commands: CommandRegistry) -> None:
             "remaining trials are cancelled (kept in the store, never run)."
         ),
     )
-    drop.add_argument("dir", metavar="DIR", type=Path, help="study folder")
-    drop.add_argument("id", metavar="ID", help="participant id")
+    add_study_folder(drop)
+    add_participant(drop)
     drop.add_argument("--reason", choices=ABORT_REASONS, required=True, help="why")
     drop.add_argument("--detail", default="", help="free-text note for the journal")
     drop.set_defaults(func=run_drop)

@@ -3,8 +3,9 @@
 from __future__ import annotations
 
 import argparse
-from pathlib import Path
 from typing import TYPE_CHECKING
+
+from study.cli._arguments import add_participant, add_study_folder
 
 if TYPE_CHECKING:
     from cuelab.cli import CommandRegistry
@@ -42,8 +43,8 @@ comes first. No trial is run twice and none is left out. Options as for 'session
 
 
 def _arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("dir", metavar="DIR", type=Path, help="study folder")
-    parser.add_argument("id", metavar="ID", help="participant id")
+    add_study_folder(parser)
+    add_participant(parser)
     parser.add_argument("--synthetic", action="store_true",
                         help="the participant is synthetic (required for them, refused for "
                              "real participants)")

@@ -3,8 +3,9 @@
 from __future__ import annotations
 
 import argparse
-from pathlib import Path
 from typing import TYPE_CHECKING
+
+from study.cli._arguments import add_study_folder
 
 if TYPE_CHECKING:
     from cuelab.cli import CommandRegistry
@@ -28,7 +29,7 @@ def register(commands: CommandRegistry) -> None:
         ),
     )
     init.add_argument("protocol", metavar="PROTOCOL", help="shipped study name or .toml path")
-    init.add_argument("dir", metavar="DIR", type=Path, help="new study folder")
+    add_study_folder(init, "new study folder")
     init.add_argument("--seed", type=int, default=None,
                       help="study seed (overrides the protocol's seed policy)")
     init.set_defaults(func=run_init)
@@ -43,7 +44,7 @@ def register(commands: CommandRegistry) -> None:
             "flagged, not changed."
         ),
     )
-    plan.add_argument("dir", metavar="DIR", type=Path, help="study folder")
+    add_study_folder(plan)
     plan.add_argument("--participant", metavar="ID", default=None, help="only this participant")
     plan.set_defaults(func=run_plan)
 
@@ -56,7 +57,7 @@ def register(commands: CommandRegistry) -> None:
             "external motion files are listed."
         ),
     )
-    status.add_argument("dir", metavar="DIR", type=Path, help="study folder")
+    add_study_folder(status)
     status.set_defaults(func=run_status)
 
 
