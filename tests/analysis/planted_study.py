@@ -45,6 +45,7 @@ from ratings.messages import (
 )
 from ratings.metadata import TrialMetadata
 from ratings.recorder import Recorder
+from tests.study.protocol_text import study_head
 
 G = 9.81
 WINDOW = 5
@@ -70,19 +71,7 @@ MISSING = ("P03", 5)
 CORRECTED = ("P02", 2)
 PARTICIPANTS = ("P01", "P02", "P03", "P04", "P05", "P06", "P07")
 
-PROTOCOL = """\
-[study]
-id = "planted"
-title = "synthetic study with planted ratings (analysis tests)"
-
-[seed]
-policy = "fixed"
-value = 5
-
-[knob]
-raw_min = 0
-raw_max = 1023
-
+PROTOCOL = study_head("planted", "synthetic study with planted ratings (analysis tests)", 5) + """\
 [[conditions]]
 name = "MCA_BM"
 code = "K"

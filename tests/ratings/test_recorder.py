@@ -1,11 +1,5 @@
 import math
-import os
-import signal
-import subprocess
-import sys
 import textwrap
-import warnings
-from pathlib import Path
 from types import SimpleNamespace
 
 import numpy as np
@@ -21,9 +15,10 @@ from ratings.exceptions import (
 )
 from ratings.messages import TrialEvent
 from ratings.metadata import Attachment, TrialMetadata
-from ratings.reader import RecoveredRecordingWarning, read_recording
+from ratings.reader import read_recording
 from ratings.recorder import Recorder
 from ratings.run_recording import record_run
+from tests.ratings.killed_child import kill_while_recording
 from tests.ratings.roundtrip import assert_round_trip
 from tests.ratings.trial_data import CALIBRATION, trial_messages
 
@@ -242,27 +237,7 @@ CHILD = textwrap.dedent(
 @pytest.mark.parametrize("writer_thread", [False, True])
 def test_recorder_killed_with_sigkill_is_recovered_up_to_the_last_second(tmp_path, writer_thread):
     path = tmp_path / "killed.mcap"
-    root = Path(__file__).parents[2]
-    child = subprocess.Popen(
-        [sys.executable, "-c", CHILD, str(path), str(int(writer_thread))],
-        stdout=subprocess.PIPE,
-        text=True,
-        cwd=root,
-        env={**os.environ, "PYTHONPATH": str(root)},
-    )
-    try:
-        for line in child.stdout:
-            reported = float(line)
-            if reported >= 4.0:
-                break
-        os.kill(child.pid, signal.SIGKILL)
-    finally:
-        child.wait(timeout=30)
-    assert child.returncode == -signal.SIGKILL
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always")
-        recording = read_recording(path)
-    assert any(issubclass(w.category, RecoveredRecordingWarning) for w in caught)
+    recording, reported = kill_while_recording(CHILD, path, str(int(writer_thread)))
     assert not recording.finished and recording.problems[0].kind == "unfinished"
     assert "trial stopped at t = " in recording.problems[0].message
     assert recording.metadata.participant == "K"

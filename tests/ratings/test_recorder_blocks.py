@@ -1,13 +1,7 @@
 """Recorder.write_block: the same file content as message-by-message writes, crash-safe."""
 
 import math
-import os
-import signal
-import subprocess
-import sys
 import textwrap
-import warnings
-from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -15,10 +9,11 @@ import pytest
 from mcap.reader import make_reader
 
 from ratings.exceptions import MessageError
-from ratings.reader import RecoveredRecordingWarning, read_recording
+from ratings.reader import read_recording
 from ratings.recorder import Recorder
 from ratings.samples import EncodedSamples
 from ratings.topics import ACTUATORS, COMMAND, CONTINUOUS, CUES, TOPICS, VEHICLE
+from tests.ratings.killed_child import kill_while_recording
 from tests.ratings.test_recorder import METADATA
 from tests.ratings.trial_data import CALIBRATION, by_topic, sample_columns, trial_messages
 
@@ -156,23 +151,7 @@ CHILD = textwrap.dedent(
 
 def test_a_recorder_writing_blocks_killed_with_sigkill_is_recovered_up_to_the_last_second(
         tmp_path):
-    path = tmp_path / "killed.mcap"
-    root = Path(__file__).parents[2]
-    child = subprocess.Popen([sys.executable, "-c", CHILD, str(path)], stdout=subprocess.PIPE,
-                             text=True, cwd=root, env={**os.environ, "PYTHONPATH": str(root)})
-    try:
-        for line in child.stdout:
-            reported = float(line)
-            if reported >= 4.0:
-                break
-        os.kill(child.pid, signal.SIGKILL)
-    finally:
-        child.wait(timeout=30)
-    assert child.returncode == -signal.SIGKILL
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always")
-        recording = read_recording(path)
-    assert any(issubclass(w.category, RecoveredRecordingWarning) for w in caught)
+    recording, reported = kill_while_recording(CHILD, tmp_path / "killed.mcap")
     assert not recording.finished and recording.metadata.participant == "K"
     grouped = by_topic(trial_messages(12.0, seed=5))
     for name in (VEHICLE.name, COMMAND.name):

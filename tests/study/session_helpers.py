@@ -13,6 +13,7 @@ from mca_runtime.motion import VehicleMotion
 from ratings.reader import Recording
 from study.folder import Study
 from study.synthetic import draw_demographics, draw_planted
+from tests.study.protocol_text import PEARSON_EXCLUSION, study_head
 
 COURSES = Path(__file__).parent / "courses"
 SHORT = {
@@ -37,19 +38,7 @@ def short_manoeuvre(name: str) -> VehicleMotion:
 FILT = "k_x = 0.2, k_y = 0.3, k_z = 0.3, k_phi = 0.3, k_theta = 0.3, k_psi = 0.3"
 FILT_STRONG = "k_x = 0.3, k_y = 0.5, k_z = 0.5, k_phi = 0.5, k_theta = 0.5, k_psi = 0.5"
 
-SMALL = f"""\
-[study]
-id = "small"
-title = "session test study"
-
-[seed]
-policy = "fixed"
-value = 5
-
-[knob]
-raw_min = 0
-raw_max = 1023
-
+_CONDITIONS = f"""\
 [[conditions]]
 name = "FILT_A"
 code = "A"
@@ -62,6 +51,9 @@ code = "B"
 mca = "filt"
 params = {{ {FILT_STRONG} }}
 
+"""
+
+_TRAINING_PHASE = """\
 [[phases]]
 kind = "training"
 name = "training"
@@ -72,6 +64,10 @@ ratings = ["CR"]
 repetitions = 2
 max_extra = 1
 
+"""
+"""Two open-loop CR training drives on FILT_A, one more if the leader judges them inconsistent."""
+
+SMALL = study_head("small", "session test study", 5) + _CONDITIONS + _TRAINING_PHASE + """\
 [[phases]]
 kind = "block"
 name = "open"
@@ -99,10 +95,7 @@ randomization = "pairwise"
 [policy]
 max_attempts = 3
 
-[exclusion]
-measure = "pearson_r"
-pearson_r_critical = 0.2
-"""
+""" + PEARSON_EXCLUSION
 """Training 2 (+1), open loop CR+PR 2 trials with breaks, closed loop SPR+PR 2 trials."""
 
 
@@ -133,17 +126,7 @@ def omi_of(recording: Recording) -> np.ndarray:
                       recording.array(vehicle, "omega") - recording.array(cues, "omega")])
 
 
-TRAINING = SMALL.split("[[phases]]")[0] + """\
-[[phases]]
-kind = "training"
-name = "training"
-manoeuvre = "training"
-condition = "FILT_A"
-loop = "open"
-ratings = ["CR"]
-repetitions = 2
-max_extra = 1
-
+TRAINING = study_head("small", "session test study", 5) + _CONDITIONS + _TRAINING_PHASE + """\
 [[phases]]
 kind = "block"
 name = "main"
@@ -154,14 +137,11 @@ manoeuvre = "double-lane-change"
 ratings = ["CR", "PR"]
 randomization = "full"
 
-[exclusion]
-measure = "pearson_r"
-pearson_r_critical = 0.2
-"""
+""" + PEARSON_EXCLUSION
 """Training 2 (+1) and one open-loop trial: the shortest plan with a training judgement."""
 
 
-REALTIME = SMALL.split("[[phases]]")[0].replace('id = "small"', 'id = "realtime"') + """\
+REALTIME = study_head("realtime", "session test study", 5) + _CONDITIONS + """\
 [[phases]]
 kind = "block"
 name = "drive"
@@ -183,10 +163,7 @@ manoeuvre = "dresden-2014"
 ratings = ["CR", "PR"]
 randomization = "full"
 
-[exclusion]
-measure = "pearson_r"
-pearson_r_critical = 0.2
-"""
+""" + PEARSON_EXCLUSION
 """A closed-loop SPR drive and an open-loop CR drive of 4 s each (real-time tests)."""
 
 

@@ -7,6 +7,7 @@ from pathlib import Path
 
 from study.folder import Study
 from study.protocol import manoeuvre_base
+from tests.study.protocol_text import study_head
 
 MANOEUVRES = {"training-x", "course-a", "course-b"}
 """Manoeuvre names the tests' protocols may use (the shipped ones are not relied on)."""
@@ -16,19 +17,7 @@ def manoeuvre_exists(name: str) -> bool:
     return manoeuvre_base(name) in MANOEUVRES
 
 
-BASE_PROTOCOL = """\
-[study]
-id = "unit"
-title = "unit test study"
-
-[seed]
-policy = "fixed"
-value = 11
-
-[knob]
-raw_min = 0
-raw_max = 1023
-
+BASE_PROTOCOL = study_head("unit", "unit test study", 11) + """\
 [[conditions]]
 name = "FILT"
 code = "A"

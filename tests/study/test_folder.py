@@ -257,15 +257,21 @@ def test_resume_repeats_an_interrupted_trial(make_study, tmp_path):
         assert again.progress()[0].repeated == 1
 
 
-def test_resume_with_skip_policy_aborts_the_interrupted_trial(make_study):
-    text = BASE_PROTOCOL.replace("[section_groups]", '[policy]\ninterrupted = "skip"\n\n'
-                                 "[section_groups]")
+@pytest.mark.parametrize(("policy", "attempts", "detail"), [
+    ('interrupted = "skip"', 1, "interrupted (policy: skip)"),
+    ("max_attempts = 2", 2, "interrupted (attempt limit 2 reached)"),
+])
+def test_resume_aborts_instead_of_repeating_under_skip_policy_or_at_the_attempt_limit(
+        make_study, policy, attempts, detail):
+    text = BASE_PROTOCOL.replace("[section_groups]", f"[policy]\n{policy}\n\n[section_groups]")
     study = make_study(text)
     study.enrol_participant("P01")
-    study.start_trial("P01")
-    point = study.resume_point("P01")
-    assert point.recovered[0].status == "aborted"
-    assert point.recovered[0].abort_reason == "technical"
+    for attempt in range(1, attempts + 1):  # every attempt but the last is repeated
+        assert study.start_trial("P01").attempt == attempt
+        point = study.resume_point("P01")
+    (recovered,) = point.recovered
+    assert (recovered.status, recovered.abort_reason, recovered.detail) == (
+        "aborted", "technical", detail)
     assert point.next.index == 2
 
 
@@ -354,20 +360,6 @@ def test_study_folder_is_never_overwritten_and_protocol_frozen(make_study, tmp_p
     with pytest.raises(StudyFolderError, match=r"expected protocol\.toml"):
         Study.open(tmp_path / "nowhere")
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".study.init")]
-
-
-def test_resume_at_the_attempt_limit_aborts_instead_of_repeating(make_study):
-    text = BASE_PROTOCOL.replace("[section_groups]", "[policy]\nmax_attempts = 2\n\n"
-                                 "[section_groups]")
-    study = make_study(text)
-    study.enrol_participant("P01")
-    study.start_trial("P01")
-    assert study.resume_point("P01").next.attempt == 2
-    study.start_trial("P01")
-    point = study.resume_point("P01")
-    assert point.recovered[0].status == "aborted"
-    assert point.recovered[0].detail == "interrupted (attempt limit 2 reached)"
-    assert point.next.index == 2
 
 
 def test_leader_events_are_journaled_but_cannot_impersonate_the_store(make_study):

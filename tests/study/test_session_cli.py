@@ -5,20 +5,9 @@ from __future__ import annotations
 from cuelab.cli import main
 from study.folder import Study
 from study.synthetic import PlantedParameters, draw_planted
+from tests.study.protocol_text import PEARSON_EXCLUSION, study_head
 
-PROTOCOL = """\
-[study]
-id = "cli"
-title = "session command test"
-
-[seed]
-policy = "fixed"
-value = 9
-
-[knob]
-raw_min = 0
-raw_max = 1023
-
+PROTOCOL = study_head("cli", "session command test", 9) + """\
 [[conditions]]
 name = "FILT"
 code = "Z"
@@ -35,10 +24,7 @@ manoeuvre = "double-lane-change"
 ratings = ["CR", "PR"]
 randomization = "full"
 
-[exclusion]
-measure = "pearson_r"
-pearson_r_critical = 0.2
-"""
+""" + PEARSON_EXCLUSION
 
 
 def test_a_synthetic_participant_is_enrolled_and_run_from_the_command_line(tmp_path, capsys):
