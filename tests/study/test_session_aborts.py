@@ -166,7 +166,16 @@ def test_a_real_time_session_paces_the_drive_and_takes_spr_while_driving(tmp_pat
     closed = read_recording(study.directory / drive.file)
     assert closed.metadata.extra["link"] == "udp real time"
     assert sorted(closed["/rating/section"]["section"]) == [1, 2]
-    assert len(closed["/sim/command"]) > 0.9 * short_manoeuvre("dresden-2014").n
+    # Under load the paced loop answers fewer vehicle states (older ones are superseded, or a
+    # tick finds no new one), so the count is not fixed; what must hold is that every command
+    # sent is recorded or named by a vehicle_state_repeated event, every vehicle state is
+    # accounted for, and the loop followed the whole drive.
+    samples = short_manoeuvre("dresden-2014").n
+    events = closed["/trial/events"]
+    link = events.loc[events["kind"] == "bridge_statistics", "detail"].iloc[-1]
+    repeated = int((events["kind"] == "vehicle_state_repeated").sum())
+    assert len(closed["/sim/command"]) + repeated == link["commands_sent"] > 0.5 * samples
+    assert link["vehicle"]["received"] + link["vehicle"]["lost"] == samples
     assert "knob" in output.getvalue() and "[A]" in output.getvalue()
     opened = read_recording(study.directory / watch.file)
     assert len(opened["/rating/continuous"]) == short_manoeuvre("dresden-2014").n
