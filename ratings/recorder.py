@@ -66,7 +66,7 @@ from ratings.topics import (
     t_to_ns,
 )
 
-__all__ = ["FORMAT_VERSION", "Recorder"]
+__all__ = ["FORMAT_VERSION", "Recorder", "fsync_directory"]
 
 FORMAT_VERSION = "1"
 """Version of the recording format, stored as ``format_version`` in the ``trial`` record."""
@@ -206,7 +206,7 @@ class Recorder:
             raise RecordingNotFoundError(
                 f"{self.path}: folder {self.path.parent} does not exist"
             ) from None
-        _fsync_directory(self.path.parent)
+        fsync_directory(self.path.parent)
         sink = _Sink(self._stream, self.chunk_seconds)
         sink.writer.start(profile="", library=f"{software_version()} (mcap-python {mcap_version})")
         for topic in TOPICS.values():
@@ -467,8 +467,8 @@ def _json_bytes(value: Any) -> bytes:
     return json.dumps(value, separators=(",", ":")).encode()
 
 
-def _fsync_directory(folder: Path) -> None:
-    """Make the new file's directory entry durable (a crash must not lose the file)."""
+def fsync_directory(folder: Path) -> None:
+    """Fsync a directory so that a new entry or a rename in it survives a crash or power cut."""
     fd = os.open(folder, os.O_RDONLY)
     try:
         os.fsync(fd)

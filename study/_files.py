@@ -8,7 +8,7 @@ from pathlib import Path
 
 from study.exceptions import RecordingFileError
 
-__all__ = ["checked_recording", "file_sha256", "fsync_directory", "write_durably"]
+__all__ = ["checked_recording", "file_sha256", "write_durably"]
 
 _HEX = frozenset("0123456789abcdef")
 
@@ -28,15 +28,6 @@ def write_durably(path: Path, data: bytes) -> None:
         stream.write(data)
         stream.flush()
         os.fsync(stream.fileno())
-
-
-def fsync_directory(path: Path) -> None:
-    """Fsync a directory so that a rename or a new entry in it survives a power cut."""
-    descriptor = os.open(path, os.O_RDONLY)
-    try:
-        os.fsync(descriptor)
-    finally:
-        os.close(descriptor)
 
 
 def checked_recording(directory: Path, file: str | Path, sha256: str) -> str:

@@ -19,7 +19,8 @@ from collections.abc import Callable
 from pathlib import Path
 
 from cuelab import __version__
-from study._files import fsync_directory, write_durably
+from ratings.recorder import fsync_directory
+from study._files import write_durably
 from study.exceptions import StudyFolderError
 from study.protocol import Protocol, load_protocol, resolve_protocol
 from study.store import now, open_store, transaction

@@ -56,10 +56,11 @@ from ratings.exceptions import RatingsError
 from ratings.messages import actuators_columns, command_columns, cues_columns, vehicle_columns
 from ratings.metadata import TrialMetadata
 from ratings.reader import read_recording
+from ratings.recorder import fsync_directory
 from ratings.run_recording import record_run
 from ratings.samples import EncodedSamples
 from ratings.topics import ACTUATORS, COMMAND, CUES, EVENTS, VEHICLE
-from study._files import file_sha256, fsync_directory
+from study._files import file_sha256
 from study.exceptions import MotionPreparationError
 from study.protocol import Condition
 
