@@ -27,10 +27,9 @@ from mca_runtime.vestibular import (
     MPC_OTOLITH,
     MPC_SEMICIRCULAR,
     PerceptionThresholds,
-    Start,
     VestibularModel,
-    perceive,
 )
+from mca_runtime.vestibular_dynamics import Start, perceive
 
 __all__ = [
     "CHANNELS",
@@ -138,7 +137,7 @@ def perceived_cues(
     """Cues as perceived through the vestibular models (default eq. 5.10), shape (N, 6).
 
     Specific force goes through ``otolith``, angular velocity through ``semicircular``
-    (see :func:`mca_runtime.vestibular.perceive`; ``dt`` is the sample time [s]).
+    (see :func:`mca_runtime.vestibular_dynamics.perceive`; ``dt`` is the sample time [s]).
     """
     cues = _cues(y, "y")
     return np.hstack([perceive(otolith, cues[:, :3], dt, start=start),

@@ -30,8 +30,10 @@ import time
 import numpy as np
 from tqdm import tqdm
 
-from mca_runtime.bridge import Bridge, BridgeConfig
-from mca_runtime.emulator import Emulator, EmulatorConfig
+from mca_runtime.bridge import Bridge
+from mca_runtime.bridge_config import BridgeConfig
+from mca_runtime.emulator import Emulator
+from mca_runtime.emulator_config import EmulatorConfig
 from mca_runtime.manoeuvres import load_manoeuvre
 from mca_runtime.motion import SAMPLE_TIME, SimCommand
 from mca_runtime.simulator import load_simulator

@@ -47,8 +47,10 @@ from pathlib import Path
 import numpy as np
 
 from mca_runtime.actuators import actuator_states
-from mca_runtime.bridge import Bridge, BridgeConfig
-from mca_runtime.emulator import Emulator, EmulatorConfig
+from mca_runtime.bridge import Bridge
+from mca_runtime.bridge_config import BridgeConfig
+from mca_runtime.emulator import Emulator
+from mca_runtime.emulator_config import EmulatorConfig
 from mca_runtime.kinematics import cues
 from mca_runtime.manoeuvres import load_manoeuvre
 from mca_runtime.mca import make_mca, run_streaming

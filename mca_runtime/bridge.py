@@ -25,7 +25,8 @@ malformed datagrams are counted (:meth:`Bridge.statistics`) and reported as even
 changes. A vehicle state missing for longer than the timeout raises :class:`BridgeTimeout`
 (after recording a ``bridge_timeout`` event); the session marks the trial a technical failure.
 
-:class:`BridgeSource` and :class:`BridgeSink` adapt the bridge to the 100 Hz runner.
+:class:`BridgeSource` and :class:`BridgeSink` adapt the bridge to the 100 Hz runner. Its
+settings and the received records are in :mod:`mca_runtime.bridge_config`.
 """
 
 from __future__ import annotations
@@ -35,10 +36,10 @@ import time
 from array import array
 from collections import Counter, deque
 from collections.abc import Iterator
-from dataclasses import dataclass
 
 import numpy as np
 
+from mca_runtime.bridge_config import BridgeConfig, ReceivedBlock, ReceivedVehicle
 from mca_runtime.bridge_protocol import (
     LOOPBACK,
     MAX_BLOCK,
@@ -55,137 +56,19 @@ from mca_runtime.bridge_protocol import (
     StatusMessage,
     VehicleBlockMessage,
     VehicleStateMessage,
-    check_loopback,
     command_records,
     encode,
 )
 from mca_runtime.exceptions import BridgeConfigError, BridgeError, BridgeTimeout, ProtocolError
 from mca_runtime.link_statistics import BridgeStatistics, SequenceTracker
 from mca_runtime.mca import McaEvent
-from mca_runtime.motion import SAMPLE_TIME, SimCommand, VehicleSample
-from mca_runtime.udp import Datagram, LoopbackSocket
+from mca_runtime.motion import SimCommand, VehicleSample
+from mca_runtime.udp import Datagram, LoopbackEndpoint
 
-__all__ = [
-    "Bridge",
-    "BridgeConfig",
-    "BridgeSink",
-    "BridgeSource",
-    "ReceivedBlock",
-    "ReceivedVehicle",
-]
+__all__ = ["Bridge", "BridgeSink", "BridgeSource"]
 
 
-@dataclass(frozen=True)
-class BridgeConfig:
-    """Settings of the cuelab end of the link (validated as a whole on construction)."""
-
-    simulator_port: int
-    """UDP port of the motion simulator on 127.0.0.1 (COMMAND and CONTROL go there)."""
-    local_port: int = 0
-    """Local UDP port (vehicle states, STATUS and FAULT arrive there); 0: any free port."""
-    host: str = LOOPBACK
-    """Always 127.0.0.1; anything else is refused."""
-    lockstep: bool = False
-    """Ask for lockstep: the driving simulation sends sample k+1 only after command k."""
-    timeout_cycles: int = 10
-    """Real-time mode: no vehicle state for more than this many 10 ms cycles is a
-    :class:`BridgeTimeout`."""
-    lockstep_timeout_s: float = 2.0
-    """Lockstep mode: longest wait for the next vehicle state before a :class:`BridgeTimeout`
-    [s] (generous: the wall clock is not the simulation clock there)."""
-    ack_timeout_s: float = 2.0
-    """Wait for the acknowledgement of a CONTROL message [s]."""
-    receive_buffer_bytes: int = 1 << 20
-    """Kernel receive buffer [bytes]."""
-
-    def __post_init__(self) -> None:
-        problems = []
-        for what, port, ephemeral in (
-            ("simulator_port", self.simulator_port, False),
-            ("local_port", self.local_port, True),
-        ):
-            try:
-                check_loopback(self.host, port, f"bridge {what}", allow_ephemeral=ephemeral)
-            except BridgeConfigError as error:
-                problems.append(str(error))
-        if not isinstance(self.timeout_cycles, int) or self.timeout_cycles < 1:
-            problems.append(
-                f"timeout_cycles: expected an integer >= 1, got {self.timeout_cycles!r}"
-            )
-        for name in ("lockstep_timeout_s", "ack_timeout_s"):
-            value = getattr(self, name)
-            if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
-                problems.append(f"{name}: expected a positive number of seconds, got {value!r}")
-        if problems:
-            raise BridgeConfigError("; ".join(dict.fromkeys(problems)))
-
-    @property
-    def vehicle_timeout_s(self) -> float:
-        """The vehicle-state timeout of the configured mode [s]."""
-        return self.lockstep_timeout_s if self.lockstep else self.timeout_cycles * SAMPLE_TIME
-
-
-@dataclass(frozen=True)
-class ReceivedVehicle:
-    """A vehicle state as received: the sample plus link metadata.
-
-    Attributes
-    ----------
-    sample : VehicleSample
-    seq : int
-        Sequence number = sample index of the drive.
-    sent_ns : int
-        Sender's monotonic clock at sending [ns] (same clock as ``received_ns`` on one host).
-    received_ns, received_wall_ns : int
-        Host receive time: monotonic clock and wall clock (Unix epoch) [ns].
-    knob_raw : float
-        Knob device value forwarded by the driving simulation; NaN = none.
-    """
-
-    sample: VehicleSample
-    seq: int
-    sent_ns: int
-    received_ns: int
-    received_wall_ns: int
-    knob_raw: float
-
-
-@dataclass(frozen=True, eq=False)
-class ReceivedBlock:
-    """A block of consecutive vehicle states as received (lockstep runs with blocks).
-
-    Attributes
-    ----------
-    records : numpy.ndarray
-        Shape (n,), dtype :data:`~mca_runtime.bridge_protocol.VEHICLE_RECORD`: fields ``t``
-        [s], ``f`` (n, 3) [m/s²], ``omega`` (n, 3) [rad/s], ``p`` (n, 3) [m], ``heading``
-        [rad], ``speed`` [m/s], ``s`` [m], ``section``, ``knob_raw`` (NaN = none).
-    seq : int
-        Sequence number (= sample index) of the first sample; the others follow by 1.
-    sent_ns, received_ns, received_wall_ns : int
-        As in :class:`ReceivedVehicle`, for the datagram [ns].
-    """
-
-    records: np.ndarray
-    seq: int
-    sent_ns: int
-    received_ns: int
-    received_wall_ns: int
-
-    @property
-    def n(self) -> int:
-        """Number of samples."""
-        return int(self.records.shape[0])
-
-    def sample(self, i: int) -> VehicleSample:
-        """Return sample ``i`` of the block (0-based) as a :class:`VehicleSample`."""
-        r = self.records[i]
-        return VehicleSample(float(r["t"]), r["f"].copy(), r["omega"].copy(), r["p"].copy(),
-                             float(r["heading"]), float(r["speed"]), float(r["s"]),
-                             int(r["section"]))
-
-
-class Bridge:
+class Bridge(LoopbackEndpoint):
     """The cuelab end of the simulator link (lifecycle: open → start → … → stop → close).
 
     Parameters
@@ -199,8 +82,8 @@ class Bridge:
     """
 
     def __init__(self, config: BridgeConfig) -> None:
+        super().__init__("bridge", config.local_port, config.receive_buffer_bytes)
         self.config = config
-        self._socket: LoopbackSocket | None = None
         self._control_seq = 0
         self._start_seq = NO_SEQ
         self._control_acks: dict[int, StatusMessage] = {}
@@ -213,28 +96,11 @@ class Bridge:
 
     # -- lifecycle ------------------------------------------------------------------------
 
-    def open(self) -> Bridge:
-        """Bind the local UDP socket (idempotent)."""
-        if self._socket is None:
-            self._socket = LoopbackSocket(
-                self.config.local_port, self.config.receive_buffer_bytes
-            )
-        return self
-
     def close(self) -> None:
-        """Stop a run still going (best effort) and close the socket."""
-        if self._socket is None:
-            return
-        if self._running:
+        """Stop a run still going (best effort) and close the socket (idempotent)."""
+        if self._socket is not None and self._running:
             self.stop()
-        self._socket.close()
-        self._socket = None
-
-    def __enter__(self) -> Bridge:
-        return self.open()
-
-    def __exit__(self, *exc_info: object) -> None:
-        self.close()
+        super().close()
 
     @property
     def local_port(self) -> int:
@@ -377,20 +243,8 @@ class Bridge:
     def receive_block(self, timeout: float | None = None) -> ReceivedBlock | None:
         """Next block of vehicle states in sequence order (a run started with ``block`` > 1).
 
-        Parameters
-        ----------
-        timeout : float, optional
-            Longest wait [s]; default :attr:`BridgeConfig.vehicle_timeout_s`.
-
-        Returns
-        -------
-        ReceivedBlock or None
-            ``None`` once the drive has finished and every block has been delivered.
-
-        Raises
-        ------
-        BridgeTimeout
-            Nothing arrived within ``timeout``.
+        As :meth:`receive_vehicle` (same ``timeout``, same :class:`BridgeTimeout`), but
+        returns a :class:`ReceivedBlock`; ``None`` once every block has been delivered.
         """
         self._require_running("receive_block", blocks=True)
         return self._next_pending(self._pending_blocks, timeout)
@@ -495,11 +349,6 @@ class Bridge:
         return np.frombuffer(self._round_trips_ns, dtype=np.int64).copy()
 
     # -- internals ------------------------------------------------------------------------
-
-    def _open_socket(self) -> LoopbackSocket:
-        if self._socket is None:
-            raise BridgeError("the bridge is not open: use it as a context manager or call open()")
-        return self._socket
 
     def _require_running(self, what: str, blocks: bool | None = None) -> None:
         if not self._running:

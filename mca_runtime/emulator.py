@@ -36,6 +36,7 @@ RESET). Further:
 * Undecodable datagrams are counted by reason and answered with a BAD_DATAGRAM fault.
 
 The driving simulation runs on regardless of the motion system's state, as a real one does.
+Settings and the summary are in :mod:`mca_runtime.emulator_config`.
 """
 
 from __future__ import annotations
@@ -45,8 +46,7 @@ import math
 import threading
 import time
 from collections import Counter
-from collections.abc import Callable, Mapping
-from dataclasses import dataclass
+from collections.abc import Callable
 
 from mca_runtime.bridge_protocol import (
     LOOPBACK,
@@ -64,139 +64,24 @@ from mca_runtime.bridge_protocol import (
     StatusMessage,
     VehicleBlockMessage,
     VehicleStateMessage,
-    check_loopback,
     encode,
     vehicle_records,
 )
+from mca_runtime.emulator_config import EmulatorConfig, EmulatorSummary
 from mca_runtime.exceptions import BridgeConfigError, BridgeError, McaRuntimeError, ProtocolError
 from mca_runtime.link_statistics import LinkStatistics, SequenceTracker
-from mca_runtime.motion import SAMPLE_TIME, VehicleMotion, VehicleSample
+from mca_runtime.motion import VehicleMotion, VehicleSample
 from mca_runtime.motion_system import MotionSystem
 from mca_runtime.simulator import SimulatorDefinition
-from mca_runtime.udp import Datagram, LoopbackSocket
+from mca_runtime.udp import Datagram, LoopbackEndpoint
 
-__all__ = ["Emulator", "EmulatorConfig", "EmulatorSummary"]
+__all__ = ["Emulator"]
 
 _log = logging.getLogger(__name__)
 _POLL_S = 0.02  # longest wait between checks of the stop and e-stop requests [s]
 
 
-@dataclass(frozen=True)
-class EmulatorConfig:
-    """Settings of the emulator (validated as a whole on construction)."""
-
-    port: int = 0
-    """UDP port on 127.0.0.1 to listen on; 0: any free port (see :attr:`Emulator.port`)."""
-    host: str = LOOPBACK
-    """Always 127.0.0.1; anything else is refused."""
-    lockstep: bool = False
-    """Lockstep mode (see the module docstring); else real time."""
-    speed: float = 1.0
-    """Real-time mode: wall-clock speed-up, samples go out every ``SAMPLE_TIME / speed``."""
-    command_timeout_cycles: int = 10
-    """Real-time mode: cycles without a command while driving before a COMMAND_TIMEOUT."""
-    lockstep_timeout_s: float = 2.0
-    """Lockstep mode: wait for the command answering a sample before a COMMAND_TIMEOUT [s]."""
-    receive_buffer_bytes: int = 1 << 20
-    """Kernel receive buffer [bytes]."""
-
-    def __post_init__(self) -> None:
-        problems = []
-        try:
-            check_loopback(self.host, self.port, "emulator address", allow_ephemeral=True)
-        except BridgeConfigError as error:
-            problems.append(str(error))
-        speed = self.speed
-        if not (isinstance(speed, int | float) and math.isfinite(speed) and speed > 0):
-            problems.append(f"speed: expected a positive number, got {speed!r}")
-        elif self.lockstep and self.speed != 1.0:
-            problems.append(
-                f"speed: applies to real-time mode only; lockstep runs as fast as cuelab "
-                f"answers (got speed {self.speed!r} with lockstep)"
-            )
-        if not isinstance(self.command_timeout_cycles, int) or self.command_timeout_cycles < 1:
-            problems.append(
-                "command_timeout_cycles: expected an integer >= 1, "
-                f"got {self.command_timeout_cycles!r}"
-            )
-        value = self.lockstep_timeout_s
-        if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
-            problems.append(f"lockstep_timeout_s: expected a positive number, got {value!r}")
-        if problems:
-            raise BridgeConfigError("; ".join(problems))
-
-    @property
-    def period_s(self) -> float:
-        """Wall-clock time between two vehicle states in real-time mode [s]."""
-        return SAMPLE_TIME / self.speed
-
-
-@dataclass(frozen=True)
-class EmulatorSummary:
-    """What the emulator did over its lifetime.
-
-    Attributes
-    ----------
-    runs : int
-        Drives started.
-    samples_sent : int
-        Vehicle states sent.
-    late_sends : int
-        Real-time mode: vehicle states sent more than one period after they were due.
-    commands_received : int
-        Distinct commands received (duplicates excluded).
-    commands_accepted : int
-        Commands within the limits that the simulator followed.
-    commands_rejected : int
-        Commands beyond a limit (each gave a LIMIT fault and a HOLD).
-    commands_ignored : int
-        Commands received while idle, in HOLD or in ESTOP, or late (older than one followed).
-    faults : dict of str to int
-        FAULT messages sent, by code (``limit``, ``estop``, ``command_timeout``, ...).
-    command_links : tuple of LinkStatistics
-        Arrival statistics of the command stream (lost, duplicated, late, largest gap ...),
-        one per run.
-    bad_datagrams : dict of str to int
-        Datagrams that could not be used, by reason.
-    first_limit_fault : str
-        The first limit violation, in words ("" if none).
-    """
-
-    runs: int
-    samples_sent: int
-    late_sends: int
-    commands_received: int
-    commands_accepted: int
-    commands_rejected: int
-    commands_ignored: int
-    faults: Mapping[str, int]
-    command_links: tuple[LinkStatistics, ...]
-    bad_datagrams: Mapping[str, int]
-    first_limit_fault: str = ""
-
-    def lines(self) -> list[str]:
-        """Return the summary as human-readable lines."""
-        faults = ", ".join(f"{k} {v}" for k, v in sorted(self.faults.items())) or "none"
-        bad = ", ".join(f"{k} {v}" for k, v in sorted(self.bad_datagrams.items())) or "none"
-        links = self.command_links
-        lost, duplicated, late = (
-            sum(getattr(c, key) for c in links) for key in ("lost", "duplicated", "late")
-        )
-        gap = max((c.max_gap for c in links), default=0)
-        lines = [
-            f"runs: {self.runs}; vehicle states sent: {self.samples_sent} "
-            f"({self.late_sends} late)",
-            f"commands received: {self.commands_received} (accepted {self.commands_accepted}, "
-            f"rejected {self.commands_rejected}, ignored {self.commands_ignored}); "
-            f"lost {lost}, duplicated {duplicated}, late {late}, largest gap {gap}",
-            f"faults: {faults}; bad datagrams: {bad}",
-        ]
-        if self.first_limit_fault:
-            lines.append(f"first limit fault: {self.first_limit_fault}")
-        return lines
-
-
-class Emulator:
+class Emulator(LoopbackEndpoint):
     """Emulated simulator + driving simulation on 127.0.0.1 (lifecycle: open, serve, close).
 
     Parameters
@@ -230,12 +115,12 @@ class Emulator:
         load_scenario: Callable[[str], VehicleMotion] | None = None,
         knob: Callable[[VehicleSample], float] | None = None,
     ) -> None:
+        super().__init__("emulator", config.port, config.receive_buffer_bytes)
         self.config = config
         self.simulator = simulator
         self._default_manoeuvre = manoeuvre
         self._load_scenario = load_scenario
         self._knob = knob
-        self._socket: LoopbackSocket | None = None
         self._thread: threading.Thread | None = None
         self._stop_requested = threading.Event()
         self._estop_requested = threading.Event()
@@ -260,24 +145,6 @@ class Emulator:
         self._timeout_reported = False
 
     # -- lifecycle ------------------------------------------------------------------------
-
-    def open(self) -> Emulator:
-        """Bind the UDP socket (idempotent)."""
-        if self._socket is None:
-            self._socket = LoopbackSocket(self.config.port, self.config.receive_buffer_bytes)
-        return self
-
-    def close(self) -> None:
-        """Close the socket (idempotent)."""
-        if self._socket is not None:
-            self._socket.close()
-            self._socket = None
-
-    def __enter__(self) -> Emulator:
-        return self.open()
-
-    def __exit__(self, *exc_info: object) -> None:
-        self.close()
 
     @property
     def port(self) -> int:
@@ -372,11 +239,6 @@ class Emulator:
         )
 
     # -- internals: lifecycle -------------------------------------------------------------
-
-    def _open_socket(self) -> LoopbackSocket:
-        if self._socket is None:
-            raise BridgeError("the emulator is not open: use it as a context manager or open()")
-        return self._socket
 
     def _serve_in_thread(self) -> None:
         try:

@@ -38,12 +38,8 @@ import numpy as np
 
 from mca_runtime.exceptions import McaConfigError
 from mca_runtime.motion import SAMPLE_TIME
-from mca_runtime.vestibular import (
-    MPC_OTOLITH,
-    MPC_SEMICIRCULAR,
-    VestibularModel,
-    state_space,
-)
+from mca_runtime.vestibular import MPC_OTOLITH, MPC_SEMICIRCULAR, VestibularModel
+from mca_runtime.vestibular_dynamics import state_space
 
 __all__ = [
     "INPUT_NAMES",

@@ -1,12 +1,12 @@
 """A UDP socket on 127.0.0.1 that stamps every datagram with its host receive time.
 
-Both ends of the simulator link (:mod:`mca_runtime.bridge`, :mod:`mca_runtime.emulator`) use
-:class:`LoopbackSocket`. It binds and sends only on the loopback address
-(:func:`~mca_runtime.bridge_protocol.check_loopback`) and records for each datagram the host
-receive time on the monotonic clock and on the wall clock. On Linux the kernel stamps the
-arrival (``SO_TIMESTAMPNS``, wall clock), so the times do not depend on when the program gets
-round to reading the socket; the monotonic time is derived from it with the current offset
-between the two clocks. Elsewhere the time of reading is used.
+Each end of the simulator link (:mod:`mca_runtime.bridge`, :mod:`mca_runtime.emulator`) is a
+:class:`LoopbackEndpoint` owning a :class:`LoopbackSocket`. The socket binds and sends only on the
+loopback address (:func:`~mca_runtime.bridge_protocol.check_loopback`) and records for each
+datagram the host receive time on the monotonic clock and on the wall clock. On Linux the
+kernel stamps the arrival (``SO_TIMESTAMPNS``, wall clock), so the times do not depend on when
+the program gets round to reading the socket; the monotonic time is derived from it with the
+current offset between the two clocks. Elsewhere the time of reading is used.
 """
 
 from __future__ import annotations
@@ -17,6 +17,7 @@ import struct
 import sys
 import time
 from dataclasses import dataclass
+from typing import Self
 
 from mca_runtime.bridge_protocol import (
     LOOPBACK,
@@ -28,7 +29,7 @@ from mca_runtime.bridge_protocol import (
 )
 from mca_runtime.exceptions import BridgeError, ProtocolError
 
-__all__ = ["Datagram", "LoopbackSocket"]
+__all__ = ["Datagram", "LoopbackEndpoint", "LoopbackSocket"]
 
 # Linux's SO_TIMESTAMPNS (asm-generic/socket.h); the socket module does not export it.
 _SO_TIMESTAMPNS = 35 if sys.platform.startswith("linux") else None
@@ -164,3 +165,47 @@ class LoopbackSocket:
 
     def __exit__(self, *exc_info: object) -> None:
         self.close()
+
+
+class LoopbackEndpoint:
+    """One end of the link owning a :class:`LoopbackSocket` (lifecycle: open, close).
+
+    Parameters
+    ----------
+    name : str
+        What the endpoint is, for error messages ("bridge", "emulator").
+    port : int
+        Local port to bind; 0 picks a free one.
+    receive_buffer_bytes : int
+        Kernel receive buffer [bytes].
+    """
+
+    def __init__(self, name: str, port: int, receive_buffer_bytes: int) -> None:
+        self._endpoint_name = name
+        self._bind_port = port
+        self._receive_buffer_bytes = receive_buffer_bytes
+        self._socket: LoopbackSocket | None = None
+
+    def open(self) -> Self:
+        """Bind the UDP socket (idempotent)."""
+        if self._socket is None:
+            self._socket = LoopbackSocket(self._bind_port, self._receive_buffer_bytes)
+        return self
+
+    def close(self) -> None:
+        """Close the socket (idempotent)."""
+        if self._socket is not None:
+            self._socket.close()
+            self._socket = None
+
+    def __enter__(self) -> Self:
+        return self.open()
+
+    def __exit__(self, *exc_info: object) -> None:
+        self.close()
+
+    def _open_socket(self) -> LoopbackSocket:
+        if self._socket is None:
+            raise BridgeError(f"the {self._endpoint_name} is not open: use it as a context "
+                              "manager or call open()")
+        return self._socket

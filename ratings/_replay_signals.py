@@ -16,7 +16,8 @@ import numpy as np
 import pandas as pd
 
 from mca_runtime.simulator import SimulatorDefinition
-from mca_runtime.vestibular import VestibularModel, perceive
+from mca_runtime.vestibular import VestibularModel
+from mca_runtime.vestibular_dynamics import perceive
 from ratings.metadata import TrialMetadata
 
 __all__ = [
@@ -105,10 +106,11 @@ def _segments(t_ns: np.ndarray) -> tuple[float, list[slice]]:
 def perceived(model: VestibularModel, t_ns: np.ndarray, physical: np.ndarray) -> np.ndarray:
     """Perceived signal of a recorded one through a vestibular model (eq. 2.46-2.53, 5.10).
 
-    :func:`mca_runtime.vestibular.perceive` with ``start="steady"``: a trial starts at rest,
-    so the otoliths are taken as adapted to gravity (not switched on at t = 0). The sample time
-    is the median spacing; where the recording has a gap (a lost chunk), the filter restarts
-    in steady state for the first sample after it, since its state across the gap is unknown.
+    :func:`mca_runtime.vestibular_dynamics.perceive` with ``start="steady"``: a trial starts
+    at rest, so the otoliths are taken as adapted to gravity (not switched on at t = 0). The
+    sample time is the median spacing; where the recording has a gap (a lost chunk), the
+    filter restarts in steady state for the first sample after it, since its state across the
+    gap is unknown.
 
     Parameters
     ----------

@@ -16,7 +16,8 @@ import os
 import threading
 from collections.abc import Callable
 
-from mca_runtime.emulator import Emulator, EmulatorConfig
+from mca_runtime.emulator import Emulator
+from mca_runtime.emulator_config import EmulatorConfig
 from mca_runtime.motion import VehicleMotion
 from mca_runtime.simulator import SimulatorDefinition
 from study.exceptions import SessionError

@@ -32,9 +32,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, TextIO
 
-from mca_runtime.bridge import Bridge, BridgeConfig
+from mca_runtime.bridge import Bridge
+from mca_runtime.bridge_config import BridgeConfig
 from mca_runtime.bridge_protocol import DEFAULT_PORT
-from mca_runtime.emulator import Emulator, EmulatorConfig
+from mca_runtime.emulator import Emulator
+from mca_runtime.emulator_config import EmulatorConfig
 from mca_runtime.exceptions import BridgeError, BridgeTimeout, McaRuntimeError
 from mca_runtime.mca import StreamingMca, make_mca
 from mca_runtime.motion import VehicleMotion

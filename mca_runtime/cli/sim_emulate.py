@@ -81,7 +81,8 @@ def _emulate(args: argparse.Namespace) -> int:
     import sys
 
     from mca_runtime.bridge_protocol import DEFAULT_PORT
-    from mca_runtime.emulator import Emulator, EmulatorConfig
+    from mca_runtime.emulator import Emulator
+    from mca_runtime.emulator_config import EmulatorConfig
     from mca_runtime.manoeuvres import load_manoeuvre
     from mca_runtime.simulator import load_simulator
 

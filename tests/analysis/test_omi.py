@@ -24,7 +24,8 @@ from analysis.omi import (
     signed_error,
     to_tidy,
 )
-from mca_runtime.vestibular import OTO_2, SEMI_2, PerceptionThresholds, perceive
+from mca_runtime.vestibular import OTO_2, SEMI_2, PerceptionThresholds
+from mca_runtime.vestibular_dynamics import perceive
 
 RNG = np.random.default_rng(11)
 

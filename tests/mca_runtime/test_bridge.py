@@ -6,7 +6,8 @@ import time
 import numpy as np
 import pytest
 
-from mca_runtime.bridge import Bridge, BridgeConfig, BridgeSink, BridgeSource
+from mca_runtime.bridge import Bridge, BridgeSink, BridgeSource
+from mca_runtime.bridge_config import BridgeConfig
 from mca_runtime.bridge_protocol import (
     HEADER,
     MAGIC,
@@ -24,7 +25,7 @@ from mca_runtime.bridge_protocol import (
     decode,
     encode,
 )
-from mca_runtime.emulator import EmulatorConfig
+from mca_runtime.emulator_config import EmulatorConfig
 from mca_runtime.exceptions import BridgeConfigError, BridgeError, BridgeTimeout, ProtocolError
 from mca_runtime.motion import SimCommand, VehicleSample
 from mca_runtime.udp import LoopbackSocket

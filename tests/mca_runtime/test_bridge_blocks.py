@@ -7,7 +7,8 @@ import numpy as np
 import pytest
 
 from mca_runtime.actuators import actuator_sample
-from mca_runtime.bridge import Bridge, BridgeConfig
+from mca_runtime.bridge import Bridge
+from mca_runtime.bridge_config import BridgeConfig
 from mca_runtime.bridge_protocol import (
     HEADER,
     MAX_BLOCK,
@@ -26,7 +27,8 @@ from mca_runtime.bridge_protocol import (
     encode,
     vehicle_records,
 )
-from mca_runtime.emulator import Emulator, EmulatorConfig
+from mca_runtime.emulator import Emulator
+from mca_runtime.emulator_config import EmulatorConfig
 from mca_runtime.exceptions import BridgeConfigError, BridgeError, BridgeTimeout, ProtocolError
 from mca_runtime.motion import SimCommand
 from mca_runtime.workspace import check_sample

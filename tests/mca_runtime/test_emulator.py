@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 from mca_runtime.actuators import actuator_sample
-from mca_runtime.bridge import Bridge, BridgeConfig
+from mca_runtime.bridge import Bridge
+from mca_runtime.bridge_config import BridgeConfig
 from mca_runtime.bridge_protocol import (
     CommandMessage,
     ControlAction,
@@ -17,7 +18,8 @@ from mca_runtime.bridge_protocol import (
     SimulatorState,
     encode,
 )
-from mca_runtime.emulator import Emulator, EmulatorConfig
+from mca_runtime.emulator import Emulator
+from mca_runtime.emulator_config import EmulatorConfig
 from mca_runtime.exceptions import BridgeError, BridgeTimeout, ManoeuvreError
 from mca_runtime.motion import DOF_NAMES, SimCommand
 from mca_runtime.workspace import check_sample

@@ -14,7 +14,8 @@ from mca_runtime.mpc_model import (
 )
 from mca_runtime.rotations import cardan_matrix, omega_body_jacobian
 from mca_runtime.simulator import load_simulator
-from mca_runtime.vestibular import MPC_OTOLITH, MPC_SEMICIRCULAR, state_space
+from mca_runtime.vestibular import MPC_OTOLITH, MPC_SEMICIRCULAR
+from mca_runtime.vestibular_dynamics import state_space
 
 DEFINITION = load_simulator("dim")
 G = DEFINITION.gravity

@@ -16,7 +16,8 @@ from mca_runtime.mpc_qp import CondensedMpcQp, Horizons
 from mca_runtime.mpc_weights import load_weights
 from mca_runtime.qp_backends import DaqpBackend, OsqpBackend, QpProblem
 from mca_runtime.simulator import load_simulator
-from mca_runtime.vestibular import MPC_OTOLITH, MPC_SEMICIRCULAR, state_space
+from mca_runtime.vestibular import MPC_OTOLITH, MPC_SEMICIRCULAR
+from mca_runtime.vestibular_dynamics import state_space
 from tests.mca_runtime.test_mpc_model import _direct_input_matrices
 
 DEFINITION = load_simulator("dim")

@@ -13,16 +13,18 @@ from mca_runtime.vestibular import (
     SEMI_1,
     SEMI_2,
     PerceptionThresholds,
-    VestibularFilter,
     VestibularModel,
-    axis_state_space,
     dead_zone,
+    otolith_model,
+    semicircular_model,
+)
+from mca_runtime.vestibular_dynamics import (
+    VestibularFilter,
+    axis_state_space,
     discretize,
     euler_max_sample_time,
     frequency_response,
-    otolith_model,
     perceive,
-    semicircular_model,
     state_space,
 )
 

@@ -21,7 +21,8 @@ from cuelab.cli import main
 from mca_runtime.actuators import actuator_lengths
 from mca_runtime.kinematics import crp_position
 from mca_runtime.simulator import load_simulator
-from mca_runtime.vestibular import MPC_OTOLITH, MPC_SEMICIRCULAR, perceive
+from mca_runtime.vestibular import MPC_OTOLITH, MPC_SEMICIRCULAR
+from mca_runtime.vestibular_dynamics import perceive
 from ratings._replay_scene import leg_end_points
 from ratings._replay_signals import pair_on_union, perceived, section_spans, sim_time_ns
 from ratings._replay_text import trial_labels

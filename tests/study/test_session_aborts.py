@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import pytest
 
-from mca_runtime.emulator import Emulator, EmulatorConfig
+from mca_runtime.emulator import Emulator
+from mca_runtime.emulator_config import EmulatorConfig
 from mca_runtime.simulator import load_simulator
 from ratings.reader import read_recording
 from study._files import file_sha256
