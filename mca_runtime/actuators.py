@@ -310,14 +310,8 @@ def actuator_terms(xp, definition: SimulatorDefinition, p, v, a) -> tuple[list, 
     The kernel behind :func:`actuator_states` and :func:`actuator_sample`, exposed for
     callers that evaluate it on other number types (``xp`` provides ``cos``, ``sin``,
     ``sqrt``): forward-mode dual numbers (:mod:`mca_runtime.forward_diff`) or CasADi symbols.
-
-    Parameters
-    ----------
-    xp : module or namespace
-        ``math``, ``numpy`` or an equivalent.
-    definition : SimulatorDefinition
-    p, v, a : sequence of 9 components
-        DoF positions, velocities, accelerations (order ``DOF_NAMES``).
+    Parameters as :func:`mca_runtime.kinematics.cues_terms` (``xp``, the definition, and
+    the 9 DoF components of position, velocity and acceleration).
 
     Returns
     -------

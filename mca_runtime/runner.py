@@ -44,6 +44,7 @@ from typing import Protocol, runtime_checkable
 import numpy as np
 
 from mca_runtime.exceptions import McaConfigError
+from mca_runtime.gc_pause import paused_gc
 from mca_runtime.mca import McaEvent, McaStep, StreamingMca
 from mca_runtime.motion import SAMPLE_TIME, SimCommand, VehicleMotion, VehicleSample
 
@@ -307,7 +308,11 @@ def run(
     ticks: Iterator[int] = iter(range(max_ticks)) if max_ticks is not None else _count()
     if progress is not None:
         ticks = progress(ticks)
-    with _scheduling(config.priority), _collector():
+    # No automatic garbage collection during the run: a collection runs inside whatever step
+    # allocates at the wrong moment (gen 1: up to 1.5 ms measured; a full one traverses every
+    # record of the run). The young generations are collected between cycles instead
+    # (_collect_young), the old one after the run.
+    with _scheduling(config.priority), paused_gc():
         if not config.realtime:
             _run_fast(planner, source, sink, config, ticks, report, clock)
             return report
@@ -320,23 +325,6 @@ def run(
             executor.shutdown(wait=True)
             sys.setswitchinterval(previous)
     return report
-
-
-@contextmanager
-def _collector() -> Iterator[None]:
-    """No automatic garbage collection during the run (see :func:`_collect_young`).
-
-    Automatic collections run inside whatever step allocates at the wrong moment (gen 1: up
-    to 1.5 ms measured; a full one traverses every record of the run). The young generations
-    are collected between cycles instead, the old one after the run.
-    """
-    enabled = gc.isenabled()
-    gc.disable()
-    try:
-        yield
-    finally:
-        if enabled:
-            gc.enable()
 
 
 def _collect_young(tick: int) -> None:

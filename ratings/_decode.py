@@ -16,9 +16,7 @@ mappings. ``raw`` values spelled ``"NaN"``/``"Infinity"``/``"-Infinity"`` become
 
 from __future__ import annotations
 
-import gc
-from collections.abc import Iterator, Sequence
-from contextlib import contextmanager
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from itertools import chain
 from operator import attrgetter, itemgetter
@@ -28,27 +26,12 @@ import msgspec
 import numpy as np
 import pandas as pd
 
+from mca_runtime.gc_pause import paused_gc
 from ratings.topics import NONFINITE_SPELLINGS, Column, Field, Topic
 
-__all__ = ["DecodedTopic", "check_message", "decode_topic", "paused_gc"]
+__all__ = ["DecodedTopic", "check_message", "decode_topic"]
 
 _Scalar = Union[float, str, bool, None]  # noqa: UP007  (msgspec needs a typing.Union here)
-
-
-@contextmanager
-def paused_gc() -> Iterator[None]:
-    """Pause the cyclic garbage collector while millions of small objects are created.
-
-    Decoding creates no reference cycles; without the pause, repeated collections of the
-    growing young generations cost as much as the decoding itself.
-    """
-    enabled = gc.isenabled()
-    gc.disable()
-    try:
-        yield
-    finally:
-        if enabled:
-            gc.enable()
 
 
 @dataclass

@@ -22,20 +22,18 @@ def register(commands) -> None:
     )
     listing.set_defaults(func=_list)
 
-    show = group.add_parser(
-        "show", help="duration, sections and peak accelerations of a manoeuvre",
+    show = _named_command(
+        group, "show", _show, help="duration, sections and peak accelerations of a manoeuvre",
         description="Print the duration, the rated sections with their time and road-station "
                     "spans, and the peaks of |a_x| = |dv/dt|, |a_y| = |v·dψ/dt| (kinematic, "
                     "without gravity), |ω_z| and the speed range, overall and per section.",
     )
-    show.add_argument("name", metavar="NAME", help=NAME_HELP)
     show.add_argument("--json", action="store_true", help="print the summary as JSON (SI units)")
     show.add_argument("--plot", metavar="FILE.png", type=Path,
                       help="also save a plot of speed, a_x, a_y and ω_z over time")
-    show.set_defaults(func=_show)
 
-    export = group.add_parser(
-        "export", help="write a manoeuvre as CSV (t,f_x,...,s,section)",
+    export = _named_command(
+        group, "export", _export, help="write a manoeuvre as CSV (t,f_x,...,s,section)",
         description="Write the vehicle motion at 100 Hz in the recorded-drive CSV format: "
                     "columns t,f_x,f_y,f_z,omega_x,omega_y,omega_z,x,y,z,heading,speed,s,"
                     "section in SI units (s, m/s², rad/s, m, rad, m/s); f includes gravity "
@@ -43,21 +41,25 @@ def register(commands) -> None:
                     "source and licence of recorded data. Read it back with any NAME argument "
                     "or with pandas.read_csv(FILE, comment='#').",
     )
-    export.add_argument("name", metavar="NAME", help=NAME_HELP)
     export.add_argument("--out", metavar="FILE.csv", type=Path, required=True,
                         help="output file")
-    export.set_defaults(func=_export)
 
-    check = group.add_parser(
-        "check", help="check the physical consistency of a manoeuvre",
+    _named_command(
+        group, "check", _check, help="check the physical consistency of a manoeuvre",
         description="Check from the motion's own channels that position, heading, speed, "
                     "angular velocity and specific force describe one rigid motion "
                     "(ds/dt = v, |dp/dt| = v, ω = J_ω β̇, f = R (p̈ + g), dv/dt = a_x, "
                     "a_y = v²κ, ∫a_x dt = Δv, f = g at rest). Exit status 1 if a check fails. "
                     "Recorded sensor data is not expected to pass.",
     )
-    check.add_argument("name", metavar="NAME", help=NAME_HELP)
-    check.set_defaults(func=_check)
+
+
+def _named_command(group, name: str, func, **texts: str) -> argparse.ArgumentParser:
+    """Add sub-command ``name`` (``help``, ``description`` in ``texts``) taking a NAME."""
+    parser = group.add_parser(name, **texts)
+    parser.add_argument("name", metavar="NAME", help=NAME_HELP)
+    parser.set_defaults(func=func)
+    return parser
 
 
 def _list(args: argparse.Namespace) -> int:
