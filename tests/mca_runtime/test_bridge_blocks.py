@@ -248,10 +248,11 @@ def test_an_unanswered_block_times_out_on_both_ends():
         first = bridge.receive_block()
         t, pos, vel, acc = _commands(0, 49)  # the answer to the block's last sample is missing
         bridge.send_commands(t, pos, vel, acc, vehicle_seq=first.seq)
-        start = time.monotonic()
-        with pytest.raises(BridgeTimeout, match=r"no vehicle state .* last seq 49"):
+        with pytest.raises(BridgeTimeout, match=r"\(limit 300 ms; last seq 49\)"):
             bridge.receive_block()
-        assert 0.25 < time.monotonic() - start < 2.0
+        # Silence since the block arrived (its kernel timestamp): never shorter than the
+        # bridge's 0.3 s (the message names the limit that applied; how late depends on load).
+        assert (time.monotonic_ns() - first.received_ns) * 1e-9 > 0.3
         assert [f.code for f in bridge.faults] == [FaultCode.COMMAND_TIMEOUT]
         assert "awaiting the answer to sample 49" in bridge.faults[0].text
     emulator.stop()

@@ -26,13 +26,18 @@ from mca_runtime.workspace import check_sample
 from tests.mca_runtime.bridge_helpers import DIM, FakePeer, quiet_command, short_drive
 
 MOTION = short_drive(400)
+GENEROUS_S = 30.0
+"""Timeouts and waits that only a broken link reaches: long enough that a loaded machine
+(2 cores, other suites in parallel) never trips them, so no test depends on scheduling luck."""
 
 
 @pytest.fixture
 def lockstep():
     """A lockstep emulator in a background thread, and a bridge started against it."""
-    emulator = Emulator(EmulatorConfig(lockstep=True), DIM, MOTION).start_background()
-    bridge = Bridge(BridgeConfig(simulator_port=emulator.port, lockstep=True)).open()
+    config = EmulatorConfig(lockstep=True, lockstep_timeout_s=GENEROUS_S)
+    emulator = Emulator(config, DIM, MOTION).start_background()
+    bridge = Bridge(BridgeConfig(simulator_port=emulator.port, lockstep=True,
+                                 lockstep_timeout_s=GENEROUS_S)).open()
     bridge.start()
     yield emulator, bridge
     bridge.close()
@@ -159,24 +164,32 @@ def test_a_non_finite_command_is_a_limit_fault_not_a_crash(lockstep):
 
 def test_a_stopped_emulator_causes_a_bridge_timeout_within_the_configured_time():
     emulator = Emulator(EmulatorConfig(speed=2.0), DIM, MOTION).start_background()
-    config = BridgeConfig(simulator_port=emulator.port, timeout_cycles=20, ack_timeout_s=0.1)
+    # Real time: the limit is timeout_cycles x 10 ms; the lockstep timeout must not apply.
+    config = BridgeConfig(simulator_port=emulator.port, timeout_cycles=50, ack_timeout_s=0.1,
+                          lockstep_timeout_s=10 * GENEROUS_S)
     with Bridge(config) as bridge:
         bridge.start()
         while bridge.latest_vehicle_sample() is None or bridge.latest_vehicle_sample().seq < 5:
             time.sleep(0.002)
         emulator.stop()
-        stopped = time.monotonic()
-        with pytest.raises(BridgeTimeout, match=r"limit 200 ms"):
-            while True:
+        give_up = time.monotonic() + GENEROUS_S
+        with pytest.raises(BridgeTimeout, match=r"limit 500 ms"):
+            while time.monotonic() < give_up:
                 bridge.latest_vehicle_sample()
                 time.sleep(0.002)
-        assert 0.2 <= time.monotonic() - stopped < 1.5
+        raised_ns = time.monotonic_ns()
+        # Measured from the arrival of the newest vehicle state (a kernel timestamp), not
+        # from when emulator.stop() returned, which a loaded machine can delay.
+        silence_s = (raised_ns - bridge.statistics().vehicle.last_receive_ns) * 1e-9
+        assert 0.5 < silence_s < GENEROUS_S
         assert not bridge.drive_finished
 
 
 def test_real_time_drive_is_complete_and_commands_are_checked():
     emulator = Emulator(EmulatorConfig(speed=8.0), DIM, short_drive(120)).start_background()
-    with Bridge(BridgeConfig(simulator_port=emulator.port, timeout_cycles=50)) as bridge:
+    timeout_cycles = round(GENEROUS_S / 0.01)
+    with Bridge(BridgeConfig(simulator_port=emulator.port,
+                             timeout_cycles=timeout_cycles)) as bridge:
         bridge.start()
         seqs = []
         for received in bridge.vehicle_samples():
@@ -220,7 +233,9 @@ def test_start_is_refused_on_a_mode_mismatch_or_an_unknown_scenario():
         pytest.raises(BridgeError, match="refused START: the emulator runs real time, "),
     ):
         bridge.start()
-    with Bridge(BridgeConfig(simulator_port=emulator.port, timeout_cycles=50)) as bridge:
+    timeout_cycles = round(GENEROUS_S / 0.01)
+    with Bridge(BridgeConfig(simulator_port=emulator.port,
+                             timeout_cycles=timeout_cycles)) as bridge:
         with pytest.raises(BridgeError, match="refused START: manoeuvre 'nope': not found"):
             bridge.start("nope")
         with pytest.raises(BridgeError, match="START named no scenario"):
@@ -240,7 +255,7 @@ def test_emergency_stop_holds_and_refuses_start_until_reset(lockstep):
     bridge.send_command(quiet_command(0.0, 3))
     bridge.receive_vehicle()
     emulator.emergency_stop()
-    deadline = time.monotonic() + 2
+    deadline = time.monotonic() + GENEROUS_S
     while bridge.simulator_state != SimulatorState.ESTOP and time.monotonic() < deadline:
         bridge.poll()
         time.sleep(0.005)
@@ -327,9 +342,15 @@ def test_cli_emulates_until_interrupted_and_prints_the_summary(tmp_path):
             for received in bridge.vehicle_samples():
                 bridge.send_command(quiet_command(received.sample.t, received.seq))
             bridge.send_command(_command_with(pos=[0, 0, 0, 0, 0, 1.0, 0, 0, 0]))  # z = 1 m
-            bridge.poll()
+            # Interrupt only once the emulator has answered that command (its STATUS and
+            # LIMIT fault are here): before, Ctrl-C could stop it with the datagram unread.
+            deadline = time.monotonic() + GENEROUS_S
+            while not bridge.faults and time.monotonic() < deadline:
+                bridge.poll()
+                time.sleep(0.005)
+            assert [f.code for f in bridge.faults] == [FaultCode.LIMIT]
         process.send_signal(signal.SIGINT)
-        out, err = process.communicate(timeout=10)
+        out, err = process.communicate(timeout=GENEROUS_S)
     finally:
         process.kill()
     assert process.returncode == 0

@@ -1,4 +1,5 @@
 import queue
+import threading
 import time
 
 import numpy as np
@@ -18,14 +19,20 @@ DEFINITION = load_simulator("dim")
 
 
 class SlowMpc(MpcMca):
-    """MCA_MPC whose first job from step 30 on sleeps first (a solve that overruns).
+    """MCA_MPC whose first job from step 30 on overruns until :attr:`release` is set.
 
     ``slow_tick`` is the step it was prepared for (30 unless the loaded machine already made
-    the loop skip a preparation there).
+    the loop skip a preparation there). The job blocks on an event instead of sleeping a
+    fixed time, so how long it overruns (in loop cycles) does not depend on how the loop
+    thread is scheduled; ``give_up_s`` only ends the wait if the runner never gets there.
     """
 
-    seconds = 0.045
+    give_up_s = 30.0
     slow_tick = None
+
+    def __init__(self, *args):
+        super().__init__(*args)
+        self.release = threading.Event()
 
     def prepare(self, sample):
         job = super().prepare(sample)
@@ -34,7 +41,7 @@ class SlowMpc(MpcMca):
         self.slow_tick = job.step
 
         def slow():
-            time.sleep(self.seconds)
+            self.release.wait(self.give_up_s)
             return job()
 
         return slow
@@ -63,12 +70,15 @@ def test_fast_mode_equals_run_streaming():
 
 def test_a_slow_solve_triggers_the_deadline_fallback_and_commands_stay_continuous():
     vehicle = pulse_drive(60)
-    mca = SlowMpc(DEFINITION, mpc_config("mpc", SMALL), ConstantPrediction())  # 4.5 periods
+    mca = SlowMpc(DEFINITION, mpc_config("mpc", SMALL), ConstantPrediction())
+    overrun = 4  # cycles after the slow one that are sent before its job may finish
     sent, checked = [], []
     plan = {"inputs": None, "since": 0}
 
     def sink(record):  # runs in the loop thread right after the command is ready
         sent.append(record)
+        if mca.slow_tick is not None and record.tick == mca.slow_tick + overrun:
+            mca.release.set()
         if not record.missed:
             plan["inputs"], plan["since"] = mca.planned_inputs, 0
             return
@@ -95,7 +105,9 @@ def test_a_slow_solve_triggers_the_deadline_fallback_and_commands_stay_continuou
     assert sorted(events) == missed
     assert events[slow].detail["reason"] == "step not done by the deadline"
     busy = [t for t in missed if events[t].detail["reason"] == "worker busy with a late step"]
-    assert slow + 1 in busy  # the late job keeps the worker ~4 periods (load may add misses)
+    # The late job keeps the worker until it is released: those cycles send the fallback
+    # without preparing a new job (load may add further misses after them).
+    assert set(range(slow + 1, slow + overrun + 1)) <= set(busy)
     assert report.records[slow].step_ms is None
     _assert_continuous(SimMotion.from_commands([s.command for s in report.steps]))
 
@@ -120,7 +132,7 @@ class _SlowPlainMca:
 
 
 def test_a_plain_mca_is_extrapolated_when_late():
-    vehicle = pulse_drive(12)
+    vehicle = pulse_drive(40)  # room for step 5 even if load makes earlier cycles miss
     mca = _SlowPlainMca()
     report = run(mca, ManoeuvreSource(vehicle), config=RunnerConfig())
     slow = mca.slow_tick  # 5 unless the loaded machine made an earlier step late too
