@@ -367,3 +367,14 @@ def test_cli_refuses_speed_with_lockstep_in_one_line(capsys):
     assert main(["sim", "emulate", "--lockstep", "--speed", "3"]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "speed: applies to real-time mode only" in err
+
+
+def test_an_unopened_emulator_says_so_and_closing_is_idempotent():
+    emulator = Emulator(EmulatorConfig(), DIM, MOTION)
+    with pytest.raises(BridgeError, match="the emulator is not open: use it as a context"):
+        _ = emulator.port
+    with emulator:
+        assert emulator.port > 0
+    emulator.close()
+    with pytest.raises(BridgeError, match="the emulator is not open"):
+        _ = emulator.port
