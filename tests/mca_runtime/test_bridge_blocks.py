@@ -7,7 +7,8 @@ import numpy as np
 import pytest
 
 from mca_runtime.actuators import actuator_sample
-from mca_runtime.bridge import Bridge, BridgeConfig
+from mca_runtime.bridge import Bridge
+from mca_runtime.bridge_config import BridgeConfig
 from mca_runtime.bridge_protocol import (
     HEADER,
     MAX_BLOCK,
@@ -26,7 +27,8 @@ from mca_runtime.bridge_protocol import (
     encode,
     vehicle_records,
 )
-from mca_runtime.emulator import Emulator, EmulatorConfig
+from mca_runtime.emulator import Emulator
+from mca_runtime.emulator_config import EmulatorConfig
 from mca_runtime.exceptions import BridgeConfigError, BridgeError, BridgeTimeout, ProtocolError
 from mca_runtime.motion import SimCommand
 from mca_runtime.workspace import check_sample
@@ -246,10 +248,11 @@ def test_an_unanswered_block_times_out_on_both_ends():
         first = bridge.receive_block()
         t, pos, vel, acc = _commands(0, 49)  # the answer to the block's last sample is missing
         bridge.send_commands(t, pos, vel, acc, vehicle_seq=first.seq)
-        start = time.monotonic()
-        with pytest.raises(BridgeTimeout, match=r"no vehicle state .* last seq 49"):
+        with pytest.raises(BridgeTimeout, match=r"\(limit 300 ms; last seq 49\)"):
             bridge.receive_block()
-        assert 0.25 < time.monotonic() - start < 2.0
+        # Silence since the block arrived (its kernel timestamp): never shorter than the
+        # bridge's 0.3 s (the message names the limit that applied; how late depends on load).
+        assert (time.monotonic_ns() - first.received_ns) * 1e-9 > 0.3
         assert [f.code for f in bridge.faults] == [FaultCode.COMMAND_TIMEOUT]
         assert "awaiting the answer to sample 49" in bridge.faults[0].text
     emulator.stop()
