@@ -15,7 +15,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from mca_runtime.bridge import ReceivedBlock, ReceivedVehicle
+from mca_runtime.bridge_config import ReceivedBlock, ReceivedVehicle
 from mca_runtime.bridge_protocol import SimulatorState
 from mca_runtime.mca import McaEvent
 from ratings.inputs import PosthocRating, SectionRating

@@ -46,7 +46,8 @@ from typing import Any
 import numpy as np
 
 from mca_runtime.actuators import actuator_sample
-from mca_runtime.bridge import Bridge, ReceivedVehicle
+from mca_runtime.bridge import Bridge
+from mca_runtime.bridge_config import ReceivedVehicle
 from mca_runtime.exceptions import BridgeError, BridgeTimeout
 from mca_runtime.kinematics import cues_sample
 from mca_runtime.mca import StreamingMca

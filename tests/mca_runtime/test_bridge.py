@@ -232,7 +232,7 @@ def test_bad_datagrams_are_counted_reported_and_do_not_stop_the_link(peer):
     bridge = _started(peer, lockstep=True)
     good = encode(VehicleStateMessage(motion.sample(0)), 0, 0)
     peer.send(b"\x00" * 7)
-    peer.send(b"XXXX" + good[4:])
+    peer.send(b"ZZZZ" + good[4:])
     peer.send(good[:4] + b"\x07" + good[5:])
     peer.send(good[:-8])
     peer.send(encode(CommandMessage(quiet_command(0.0, 0)), 0, 0))  # wrong direction
