@@ -1,13 +1,19 @@
 """Decode all messages of a topic into typed columns, with a check equivalent to its schema.
 
 The JSON Schema of a topic (:func:`ratings.topics.json_schema`) and the msgspec types here are
-both generated from the same :class:`ratings.topics.Field` declarations. A topic's messages
-are decoded in one ``msgspec`` call on the joined JSON array (``[m0,m1,...]``) straight into
-structs, which checks keys (required, no unknown ones), types (a JSON ``true`` is not a
-number), vector lengths, bounds and string patterns; numpy then checks integrality of
-integer fields. Only when that bulk decode fails are the messages decoded one by one, to
-name every bad message by its index. Deviations from a JSON-Schema validator, all stricter:
-numbers must be finite doubles (``1e999`` is rejected).
+both generated from the same :class:`ratings.topics.Field` declarations. Every message is
+decoded by ``msgspec`` straight into a struct, which checks keys (required, no unknown
+ones), types (a JSON ``true`` is not a number), vector lengths, bounds and string patterns;
+numpy then checks integrality of integer fields. A bad message is named by its index with
+msgspec's reason (field path included). Deviations from a JSON-Schema validator, all
+stricter: numbers must be finite doubles (``1e999`` is rejected).
+
+Speed (``benchmarks/reader_bench.py``): messages are decoded in batches of :data:`BATCH`
+and each batch is turned into columns at once, so the Python objects msgspec creates are
+freed while they are still in the CPU caches and their memory is reused by the next batch.
+The required numbers and vectors of a batch go into two float blocks with one
+``numpy.fromiter`` each (``attrgetter`` of all their paths per message), not one list per
+column.
 
 Columns are :attr:`ratings.topics.Topic.columns`: float64 arrays for numbers (NaN for null),
 int64 (pandas ``Int64`` where nullable) for integers, bool arrays, and lists for strings and
@@ -30,9 +36,12 @@ import pandas as pd
 
 from ratings.topics import NONFINITE_SPELLINGS, Column, Field, Topic
 
-__all__ = ["DecodedTopic", "check_message", "decode_topic", "paused_gc"]
+__all__ = ["BATCH", "DecodedTopic", "check_message", "decode_topic", "paused_gc"]
 
 _Scalar = Union[float, str, bool, None]  # noqa: UP007  (msgspec needs a typing.Union here)
+
+BATCH = 2048
+"""Messages decoded and turned into columns at a time (their objects stay in the caches)."""
 
 
 @contextmanager
@@ -110,38 +119,74 @@ def _struct(name: str, fields: tuple[Field, ...]) -> type[msgspec.Struct]:
     )
 
 
-class _Decoders:
-    """msgspec decoders of one topic: bulk (list of messages) and single message."""
+class _Codec:
+    """How one topic is decoded: the msgspec decoder and the layout of its float blocks.
+
+    Attributes
+    ----------
+    decode : callable
+        Decodes one message (bytes-like) into a struct (a dict for topics with extra fields).
+    scalars : tuple of Column
+        Required (non-nullable) number and integer leaves, in block order.
+    vectors : tuple of str
+        Paths of the vector fields, in block order.
+    vector_width : int
+        Components of all vectors together.
+    """
 
     def __init__(self, topic: Topic) -> None:
         if topic.extra_fields:
             message_type: Any = dict[str, _Scalar]
         else:
             message_type = _struct(topic.schema_name, topic.fields)
-        self.bulk = msgspec.json.Decoder(list[message_type])
-        self.single = msgspec.json.Decoder(message_type)
+        self.decode = msgspec.json.Decoder(message_type).decode
+        self.scalars = tuple(
+            c
+            for c in topic.columns
+            if c.field.kind in ("number", "integer") and not c.field.nullable
+        )
+        self.vectors = tuple(dict.fromkeys(c.path for c in topic.columns if c.index is not None))
+        self.vector_width = sum(1 for c in topic.columns if c.index is not None)
+        self._scalars = attrgetter(*(c.path for c in self.scalars)) if self.scalars else None
+        self._vectors = attrgetter(*self.vectors) if self.vectors else None
+
+    def scalar_block(self, decoded: list) -> np.ndarray:
+        """(N, len(scalars)) floats of the required numbers of decoded structs."""
+        values = map(self._scalars, decoded) if self._scalars else iter(())
+        if len(self.scalars) > 1:
+            values = chain.from_iterable(values)  # attrgetter of several paths gives tuples
+        width = len(self.scalars)
+        return np.fromiter(values, float, len(decoded) * width).reshape(len(decoded), width)
+
+    def vector_block(self, decoded: list) -> np.ndarray:
+        """(N, vector_width) floats of all vector components of decoded structs."""
+        values = chain.from_iterable(map(self._vectors, decoded)) if self._vectors else iter(())
+        if len(self.vectors) > 1:
+            values = chain.from_iterable(values)
+        width = self.vector_width
+        return np.fromiter(values, float, len(decoded) * width).reshape(len(decoded), width)
 
 
-_DECODERS: dict[str, _Decoders] = {}
+_CODECS: dict[str, _Codec] = {}
 
 
-def _decoders(topic: Topic) -> _Decoders:
-    if topic.name not in _DECODERS:
-        _DECODERS[topic.name] = _Decoders(topic)
-    return _DECODERS[topic.name]
+def _codec(topic: Topic) -> _Codec:
+    if topic.name not in _CODECS:
+        _CODECS[topic.name] = _Codec(topic)
+    return _CODECS[topic.name]
 
 
-def _decode_all(topic: Topic, datas: Sequence[bytes]) -> tuple[list, list[int], list]:
+def _decode_all(topic: Topic, datas: Sequence) -> tuple[list, list[int], list]:
     """Decode every message; return the decoded ones, their indices and the errors."""
-    decoders = _decoders(topic)
+    decode = _codec(topic).decode
     try:
-        return decoders.bulk.decode(b"[" + b",".join(datas) + b"]"), list(range(len(datas))), []
+        return list(map(decode, datas)), list(range(len(datas))), []
     except (msgspec.ValidationError, msgspec.DecodeError):
         pass
     decoded, rows, errors = [], [], []
     for i, data in enumerate(datas):
         try:
-            decoded.append(decoders.single.decode(data))
+            decoded.append(decode(data))
             rows.append(i)
         except (msgspec.ValidationError, msgspec.DecodeError) as error:
             errors.append((i, str(error)))
@@ -156,44 +201,65 @@ def _spelled_floats(values: list) -> tuple[np.ndarray, np.ndarray]:
     return np.array(values, dtype=float), nulls
 
 
-def _struct_columns(topic: Topic, decoded: list) -> tuple[dict[str, Any], dict, list]:
-    """Columns of decoded structs; also nulls and (position, reason) of non-integers."""
-    n = len(decoded)
+def _struct_columns(topic: Topic, decoded: list) -> tuple[dict[str, Any], dict]:
+    """Columns of decoded structs (integer fields still as floats), and the null masks."""
+    codec = _codec(topic)
     columns: dict[str, Any] = {}
     nulls: dict[str, np.ndarray] = {}
-    bad: list[tuple[int, str]] = []
-    vectors: dict[str, np.ndarray] = {}
+    scalars = codec.scalar_block(decoded)
+    for k, column in enumerate(codec.scalars):
+        columns[column.label] = scalars[:, k]
+    vectors = codec.vector_block(decoded)
+    for k, column in enumerate(c for c in topic.columns if c.index is not None):
+        columns[column.label] = vectors[:, k]
     for column in topic.columns:
         leaf = column.field
-        if leaf.kind == "vector":
-            if column.path not in vectors:
-                values = map(attrgetter(column.path), decoded)
-                flat = np.array(list(chain.from_iterable(values)), dtype=float)
-                vectors[column.path] = flat.reshape(n, len(leaf.components))
-            columns[column.label] = vectors[column.path][:, column.index]
+        if column.label in columns:
             continue
         values = list(map(attrgetter(column.path), decoded))
-        if leaf.kind in ("number", "integer", "raw"):
-            array, null = (
-                _spelled_floats(values)
-                if leaf.kind == "raw"
-                else (np.array(values, dtype=float), None)
-            )
-            if leaf.nullable or leaf.kind == "raw":
-                nulls[column.label] = null if null is not None else np.isnan(array)
-            if leaf.kind == "integer":
-                array, reasons = _integers(column, array, nulls.get(column.label))
-                bad.extend(reasons)
-            columns[column.label] = array
+        if leaf.kind == "raw":
+            columns[column.label], nulls[column.label] = _spelled_floats(values)
+        elif leaf.kind in ("number", "integer"):  # nullable: None becomes NaN
+            columns[column.label] = np.array(values, dtype=float)
+            nulls[column.label] = np.isnan(columns[column.label])
         elif leaf.kind == "boolean":
             columns[column.label] = np.array(values, dtype=bool)
         else:
             columns[column.label] = values
-    return columns, nulls, bad
+    return {c.label: columns[c.label] for c in topic.columns}, nulls
 
 
-def _integers(column: Column, array: np.ndarray, null: np.ndarray | None):
-    """Check integrality; return int64 (nullable ``Int64`` if ``null``) and bad positions."""
+def _batched_columns(topic: Topic, datas: Sequence):
+    """Decode in batches of :data:`BATCH`; return columns, nulls, kept rows and errors."""
+    parts: list[tuple[dict, dict]] = []
+    rows: list[int] = []
+    errors: list[tuple[int, str]] = []
+    for start in range(0, len(datas), BATCH):
+        decoded, kept, failed = _decode_all(topic, datas[start : start + BATCH])
+        parts.append(_struct_columns(topic, decoded))
+        del decoded  # free the batch's objects now, while their memory is in the caches
+        rows.extend(start + i for i in kept)
+        errors.extend((start + i, reason) for i, reason in failed)
+    if not parts:
+        parts.append(_struct_columns(topic, []))
+    columns = {label: _concatenate([p[0][label] for p in parts]) for label in parts[0][0]}
+    nulls = {label: np.concatenate([p[1][label] for p in parts]) for label in parts[0][1]}
+    bad: list[tuple[int, str]] = []
+    for column in _integer_columns(topic):
+        columns[column.label], reasons = _integers(column, columns[column.label], nulls)
+        bad.extend(reasons)
+    return columns, nulls, rows, errors, bad
+
+
+def _concatenate(parts: list) -> Any:
+    if isinstance(parts[0], list):
+        return list(chain.from_iterable(parts))
+    return np.concatenate(parts) if len(parts) > 1 else parts[0]
+
+
+def _integers(column: Column, array: np.ndarray, nulls: dict[str, np.ndarray]):
+    """Check integrality; return int64 (nullable ``Int64`` if nullable) and bad positions."""
+    null = nulls.get(column.label)
     safe = np.where(null, 0.0, array) if null is not None else array
     reasons = [
         (int(k), f"Expected `int`, got `float` {float(array[k])!r} - at `$.{column.path}`")
@@ -271,15 +337,6 @@ def _number_error(column: Column, value: Any, absent: object) -> str | None:
     return None
 
 
-def _columns(topic: Topic, datas: Sequence[bytes]):
-    decoded, rows, errors = _decode_all(topic, datas)
-    if topic.extra_fields:
-        columns, bad = _mapping_columns(topic, decoded)
-        return columns, {}, rows, errors, bad
-    columns, nulls, bad = _struct_columns(topic, decoded)
-    return columns, nulls, rows, errors, bad
-
-
 def decode_topic(topic: Topic, datas: Sequence[bytes]) -> DecodedTopic:
     """Decode and check all messages of one topic (JSON bytes, in file order).
 
@@ -287,8 +344,8 @@ def decode_topic(topic: Topic, datas: Sequence[bytes]) -> DecodedTopic:
     ----------
     topic : Topic
         The topic the messages belong to.
-    datas : sequence of bytes
-        The encoded messages.
+    datas : sequence of bytes-like
+        The encoded messages (bytes or memoryview slices of the decompressed chunks).
 
     Returns
     -------
@@ -296,7 +353,12 @@ def decode_topic(topic: Topic, datas: Sequence[bytes]) -> DecodedTopic:
         Columns of the messages that match the schema; indices and reasons of the others.
     """
     with paused_gc():  # the decoded objects are freed before the collector runs again
-        columns, nulls, rows, errors, bad = _columns(topic, datas)
+        if topic.extra_fields:
+            decoded, rows, errors = _decode_all(topic, datas)
+            columns, bad = _mapping_columns(topic, decoded)
+            nulls: dict[str, np.ndarray] = {}
+        else:
+            columns, nulls, rows, errors, bad = _batched_columns(topic, datas)
     rows_array = np.asarray(rows, dtype=np.int64)
     if bad:
         drop = np.zeros(len(rows_array), bool)
@@ -320,9 +382,8 @@ def check_message(topic: Topic, data: bytes) -> str | None:
     The same check as :func:`decode_topic` (the recorder calls it on every write), without
     building columns.
     """
-    decoders = _decoders(topic)
     try:
-        decoded = decoders.single.decode(data)
+        decoded = _codec(topic).decode(data)
     except (msgspec.ValidationError, msgspec.DecodeError) as error:
         return str(error)
     if topic.extra_fields:
