@@ -344,8 +344,8 @@ def decode_topic(topic: Topic, datas: Sequence[bytes]) -> DecodedTopic:
     ----------
     topic : Topic
         The topic the messages belong to.
-    datas : sequence of bytes-like
-        The encoded messages (bytes or memoryview slices of the decompressed chunks).
+    datas : sequence of bytes
+        The encoded messages.
 
     Returns
     -------

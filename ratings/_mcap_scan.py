@@ -72,8 +72,8 @@ class Damage:
 class ChannelMessages:
     """Messages of one channel in file order: log times [ns], sequences, JSON bytes.
 
-    The message bytes are sliced out of the decompressed chunks on use of :attr:`data` or
-    :meth:`views` (a channel that is not decoded costs nothing).
+    The message bytes are sliced out of the decompressed chunks on first use of :attr:`data`
+    (a channel that is not decoded costs nothing).
     """
 
     log_time: np.ndarray
@@ -89,14 +89,10 @@ class ChannelMessages:
     def data(self) -> list[bytes]:
         """The encoded messages."""
         if self._data is None:
-            self._data = [bytes(view) for view in self.views()]
+            segments = self._segments
+            segment, start, stop = (column.tolist() for column in self._where.T)
+            self._data = [segments[g][a:b] for g, a, b in zip(segment, start, stop, strict=True)]
         return self._data
-
-    def views(self) -> list[memoryview]:
-        """The encoded messages as memoryviews into the decompressed chunks (no copies)."""
-        segments = [memoryview(s) for s in self._segments]
-        segment, start, stop = (column.tolist() for column in self._where.T)
-        return [segments[g][a:b] for g, a, b in zip(segment, start, stop, strict=True)]
 
 
 @dataclass
