@@ -176,11 +176,11 @@ def _codec(topic: Topic) -> _Codec:
     return _CODECS[topic.name]
 
 
-def _decode_all(topic: Topic, datas: Sequence) -> tuple[list, list[int], list]:
+def _decode_all(topic: Topic, datas: Sequence) -> tuple[list, np.ndarray, list]:
     """Decode every message; return the decoded ones, their indices and the errors."""
     decode = _codec(topic).decode
     try:
-        return list(map(decode, datas)), list(range(len(datas))), []
+        return list(map(decode, datas)), np.arange(len(datas)), []
     except (msgspec.ValidationError, msgspec.DecodeError):
         pass
     decoded, rows, errors = [], [], []
@@ -190,7 +190,7 @@ def _decode_all(topic: Topic, datas: Sequence) -> tuple[list, list[int], list]:
             rows.append(i)
         except (msgspec.ValidationError, msgspec.DecodeError) as error:
             errors.append((i, str(error)))
-    return decoded, rows, errors
+    return decoded, np.array(rows, dtype=np.int64), errors
 
 
 def _spelled_floats(values: list) -> tuple[np.ndarray, np.ndarray]:
@@ -232,13 +232,13 @@ def _struct_columns(topic: Topic, decoded: list) -> tuple[dict[str, Any], dict]:
 def _batched_columns(topic: Topic, datas: Sequence):
     """Decode in batches of :data:`BATCH`; return columns, nulls, kept rows and errors."""
     parts: list[tuple[dict, dict]] = []
-    rows: list[int] = []
+    rows: list[np.ndarray] = [np.zeros(0, np.int64)]
     errors: list[tuple[int, str]] = []
     for start in range(0, len(datas), BATCH):
         decoded, kept, failed = _decode_all(topic, datas[start : start + BATCH])
         parts.append(_struct_columns(topic, decoded))
         del decoded  # free the batch's objects now, while their memory is in the caches
-        rows.extend(start + i for i in kept)
+        rows.append(start + kept)
         errors.extend((start + i, reason) for i, reason in failed)
     if not parts:
         parts.append(_struct_columns(topic, []))
@@ -248,7 +248,7 @@ def _batched_columns(topic: Topic, datas: Sequence):
     for column in _integer_columns(topic):
         columns[column.label], reasons = _integers(column, columns[column.label], nulls)
         bad.extend(reasons)
-    return columns, nulls, rows, errors, bad
+    return columns, nulls, np.concatenate(rows), errors, bad
 
 
 def _concatenate(parts: list) -> Any:

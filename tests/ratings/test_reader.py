@@ -7,6 +7,7 @@ from mcap.reader import make_reader
 from mcap.well_known import MessageEncoding, SchemaEncoding
 from mcap.writer import IndexType, Writer
 
+from ratings._decode import BATCH, check_message
 from ratings.exceptions import RecordingError, RecordingFormatError, RecordingNotFoundError
 from ratings.metadata import TrialMetadata
 from ratings.reader import RecoveredRecordingWarning, read_recording, read_trials
@@ -135,6 +136,51 @@ def test_invalid_messages_are_reported_with_topic_and_record(tmp_path):
     assert cues.index.tolist() == [0, 1, 2, 4, 5, 7, 8, 9]
     assert recording.stats["/sim/cues"].invalid == 2
     assert recording.finished  # a well-formed file with bad content
+
+
+def test_invalid_messages_in_later_batches_are_named_like_the_single_message_check(tmp_path):
+    """Batched decoding rejects what the one-message check rejects, with the same reason."""
+    n = BATCH * 2 + 10
+    items = [("/vehicle/motion", _vehicle(k), t_to_ns(k / 100), k) for k in range(n)]
+    bad = {
+        5: {**_vehicle(5), "speed": True},  # a boolean is not a number
+        BATCH + 1: {k: v for k, v in _vehicle(BATCH + 1).items() if k != "heading"},
+        BATCH + 7: {**_vehicle(BATCH + 7), "section": 1.5},  # integer field
+        2 * BATCH + 3: {**_vehicle(2 * BATCH + 3), "extra": 0.0},  # unknown key
+        2 * BATCH + 4: {**_vehicle(2 * BATCH + 4), "omega": [0.0, 1.0]},  # vector length
+        2 * BATCH + 5: {**_vehicle(2 * BATCH + 5), "section": -1},  # below the minimum
+    }
+    for k, message in bad.items():
+        items[k] = ("/vehicle/motion", message, t_to_ns(k / 100), k)
+    path = tmp_path / "bad.mcap"
+    _raw_file(path, items)
+    recording = read_recording(path)
+    schema = [p for p in recording.problems if p.kind == "schema"]
+    topic = TOPICS["/vehicle/motion"]
+    expected = [check_message(topic, json.dumps(bad[k]).encode()) for k in sorted(bad)]
+    assert [(p.path, p.topic, p.index, p.message) for p in schema] == [
+        (str(path), "/vehicle/motion", k, reason)
+        for k, reason in zip(sorted(bad), expected, strict=True)
+    ]
+    fields = ["$.speed", "`heading`", "$.section", "`extra`", "$.omega", "$.section"]
+    assert all(f in reason for f, reason in zip(fields, expected, strict=True)), expected
+    frame = recording["/vehicle/motion"]
+    assert frame.index.tolist() == [k for k in range(n) if k not in bad]
+    assert frame["omega_z [rad/s]"].tolist() == [float(k) for k in range(n) if k not in bad]
+    assert frame["section"].dtype == np.int64
+
+
+def _vehicle(k):
+    return {
+        "t": k / 100,
+        "f": [0.0, 0.0, 9.81],
+        "omega": [0.0, 0.0, float(k)],
+        "p": [float(k), 0.0, 0.0],
+        "heading": 0.0,
+        "speed": 10.0,
+        "s": float(k),
+        "section": k % 3,
+    }
 
 
 def test_time_gaps_sequences_knob_calibration_and_section_chains_are_checked(tmp_path):
