@@ -9,11 +9,12 @@ msgspec's reason (field path included). Deviations from a JSON-Schema validator,
 stricter: numbers must be finite doubles (``1e999`` is rejected).
 
 Speed (``benchmarks/reader_bench.py``): messages are decoded in batches of :data:`BATCH`
-and each batch is turned into columns at once, so the Python objects msgspec creates are
-freed while they are still in the CPU caches and their memory is reused by the next batch.
+and each batch is turned into columns at once, so only one batch's Python objects are alive
+at a time (their memory is reused instead of growing to a whole topic's millions of floats).
 The required numbers and vectors of a batch go into two float blocks with one
 ``numpy.fromiter`` each (``attrgetter`` of all their paths per message), not one list per
-column.
+column. Decoding every message with its own call costs no more than one call on the joined
+JSON array, which needed a copy of all messages.
 
 Columns are :attr:`ratings.topics.Topic.columns`: float64 arrays for numbers (NaN for null),
 int64 (pandas ``Int64`` where nullable) for integers, bool arrays, and lists for strings and
@@ -41,7 +42,7 @@ __all__ = ["BATCH", "DecodedTopic", "check_message", "decode_topic", "paused_gc"
 _Scalar = Union[float, str, bool, None]  # noqa: UP007  (msgspec needs a typing.Union here)
 
 BATCH = 2048
-"""Messages decoded and turned into columns at a time (their objects stay in the caches)."""
+"""Messages decoded and turned into columns at a time."""
 
 
 @contextmanager
