@@ -346,7 +346,8 @@ def decode_topic(topic: Topic, datas: Sequence[bytes]) -> DecodedTopic:
     topic : Topic
         The topic the messages belong to.
     datas : sequence of bytes
-        The encoded messages.
+        The encoded messages (a list, or :class:`ratings._mcap_scan.Payloads`: sliced a
+        batch at a time).
 
     Returns
     -------
@@ -355,7 +356,7 @@ def decode_topic(topic: Topic, datas: Sequence[bytes]) -> DecodedTopic:
     """
     with paused_gc():  # the decoded objects are freed before the collector runs again
         if topic.extra_fields:
-            decoded, rows, errors = _decode_all(topic, datas)
+            decoded, rows, errors = _decode_all(topic, datas[:])
             columns, bad = _mapping_columns(topic, decoded)
             nulls: dict[str, np.ndarray] = {}
         else:

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import struct
 import zlib
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from io import BytesIO
 from typing import Any
@@ -30,7 +31,7 @@ from mcap.records import Attachment, Channel, Header, Metadata, Schema, Statisti
 
 from ratings.exceptions import RecordingFormatError
 
-__all__ = ["MAGIC", "ChannelMessages", "Damage", "Scan", "scan_mcap"]
+__all__ = ["MAGIC", "ChannelMessages", "Damage", "Payloads", "Scan", "scan_mcap"]
 
 MAGIC = b"\x89MCAP0\r\n"
 _RECORD = struct.Struct("<BQ")
@@ -72,8 +73,8 @@ class Damage:
 class ChannelMessages:
     """Messages of one channel in file order: log times [ns], sequences, JSON bytes.
 
-    The message bytes are sliced out of the decompressed chunks on first use of :attr:`data`
-    (a channel that is not decoded costs nothing).
+    The message bytes are sliced out of the decompressed chunks on first use of :attr:`data`,
+    or batch by batch from :meth:`payloads` (a channel that is not decoded costs nothing).
     """
 
     log_time: np.ndarray
@@ -89,10 +90,38 @@ class ChannelMessages:
     def data(self) -> list[bytes]:
         """The encoded messages."""
         if self._data is None:
-            segments = self._segments
-            segment, start, stop = (column.tolist() for column in self._where.T)
-            self._data = [segments[g][a:b] for g, a, b in zip(segment, start, stop, strict=True)]
+            self._data = self.payloads()[:]
         return self._data
+
+    def payloads(self) -> Payloads:
+        """Return the encoded messages, sliced out of the chunks only when a range is read."""
+        return Payloads(self._segments, self._where)
+
+
+class Payloads(Sequence):
+    """Messages sliced out of decompressed chunks on access (``payloads[a:b]`` is a list).
+
+    Slicing a batch at a time keeps only that batch's copies alive, instead of a copy of
+    every message of a topic.
+    """
+
+    def __init__(self, segments: list[bytes], where: np.ndarray) -> None:
+        self._segments = segments
+        self._segment, self._start, self._stop = (column.tolist() for column in where.T)
+
+    def __len__(self) -> int:
+        return len(self._segment)
+
+    def __getitem__(self, index):
+        if isinstance(index, slice):
+            segments = self._segments
+            return [
+                segments[g][a:b]
+                for g, a, b in zip(
+                    self._segment[index], self._start[index], self._stop[index], strict=True
+                )
+            ]
+        return self._segments[self._segment[index]][self._start[index] : self._stop[index]]
 
 
 @dataclass
@@ -255,9 +284,9 @@ def _attachment(content: memoryview, offset: int) -> Attachment:
     return attachment
 
 
-def _decompress(chunk: _Chunk, verify_crc: bool) -> bytes:
+def _decompress(chunk: _Chunk, verify_crc: bool, zstd: zstandard.ZstdDecompressor) -> bytes:
     if chunk.compression == "zstd":
-        records = zstandard.ZstdDecompressor().decompress(chunk.payload, max_output_size=chunk.size)
+        records = zstd.decompress(chunk.payload, max_output_size=chunk.size)
     elif chunk.compression == "lz4":
         import lz4.frame
 
@@ -277,11 +306,12 @@ def _collect_messages(scan: Scan, segments: list, chunks: dict[int, _Chunk], ver
     """Decompress each segment and locate its message records (while it is in cache)."""
     buffers: list[bytes] = []
     found: list[np.ndarray] = []  # rows: channel, sequence, log time, segment, start, stop
+    zstd = zstandard.ZstdDecompressor()  # one per scan: not to be shared between threads
     for number, (offset, records, chunked) in enumerate(segments):
         chunk = chunks.get(offset) if chunked else None
         if chunk is not None:
             try:
-                records = _decompress(chunk, verify_crc)
+                records = _decompress(chunk, verify_crc, zstd)
             except Exception as error:  # zstd/lz4 raise their own error types
                 scan.damage.append(
                     Damage(

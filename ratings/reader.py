@@ -377,7 +377,7 @@ def _topics(scan: Scan, problems: ProblemLog, selected: tuple[str, ...], full_va
         if messages is None:
             frames[topic.name] = _frame(topic, DecodedTopic({}, np.zeros(0, np.int64)), [])
             continue
-        decoded = decode_topic(topic, messages.data)
+        decoded = decode_topic(topic, messages.payloads())
         for position, reason in decoded.errors:
             problems.add("schema", reason, topic.name, int(messages.sequence[position]))
         if full_validation and schema is not None:
