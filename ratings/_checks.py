@@ -87,6 +87,13 @@ class ProblemLog:
         if self._counts[key] <= _MAX_PER_KIND:
             self.items.append(Problem(self.path, kind, message, topic, index))
 
+    def extend(self, other: ProblemLog) -> None:
+        """Add the problems of another log as if they had been added here, in order."""
+        for (kind, topic), count in other._counts.items():
+            room = max(0, _MAX_PER_KIND - self._counts.get((kind, topic), 0))
+            self.items.extend([p for p in other.items if (p.kind, p.topic) == (kind, topic)][:room])
+            self._counts[(kind, topic)] = self._counts.get((kind, topic), 0) + count
+
     def summarise(self) -> tuple[Problem, ...]:
         """Return the listed problems plus one summary per kind with more than the limit."""
         extra = [

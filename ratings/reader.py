@@ -255,17 +255,35 @@ def read_recording(
     RecordingFormatError
         The file is not MCAP, or nothing in it is recoverable.
     """
-    path = Path(path)
-    selected = _selection(topics)
+    recording = _read(Path(path), _selection(topics), full_validation, {})
+    if warn:
+        _warn_recovered(recording)
+    return recording
+
+
+def _scan(path: Path) -> Scan:
     if not path.is_file():
         raise RecordingNotFoundError(f"{path}: recording not found")
     try:
-        scan = scan_mcap(path.read_bytes())
+        return scan_mcap(path.read_bytes())
     except RecordingFormatError as error:
         raise RecordingFormatError(f"{path}: {error}") from None
+
+
+def _read(
+    path: Path,
+    selected: tuple[str, ...],
+    full_validation: bool,
+    done: Mapping[int, _TopicResult],
+    scan: Scan | None = None,
+) -> Recording:
+    """Read a recording (``scan``: of it, if done); the channels in ``done`` are decoded."""
+    scan = scan if scan is not None else _scan(path)
     problems = ProblemLog(str(path))
     loss = _damage(scan, problems)
-    frames, channel_metadata, other, stats = _topics(scan, problems, selected, full_validation)
+    frames, channel_metadata, other, stats = _topics(
+        scan, problems, selected, full_validation, done
+    )
     if not scan.channels and not scan.metadata and (loss or scan.damage):
         raise RecordingFormatError(
             f"{path}: nothing recoverable ({'; '.join(p.message for p in problems.items)})"
@@ -280,7 +298,7 @@ def read_recording(
         )
         problems.items.insert(0, Problem(str(path), kind, prefix + loss.describe()))
     check_summary(scan, problems)
-    recording = Recording(
+    return Recording(
         path=path,
         topics=frames,
         metadata=_metadata(scan, problems),
@@ -296,9 +314,6 @@ def read_recording(
         stats=stats,
         chunks=scan.chunk_count,
     )
-    if warn:
-        _warn_recovered(recording)
-    return recording
 
 
 def _warn_recovered(recording: Recording) -> None:
@@ -337,7 +352,17 @@ def _selection(topics: Iterable[str] | None) -> tuple[str, ...]:
     return selected
 
 
-def _topics(scan: Scan, problems: ProblemLog, selected: tuple[str, ...], full_validation: bool):
+@dataclass(frozen=True)
+class _TopicResult:
+    """One topic of one file decoded and checked: what :func:`_topics` merges."""
+
+    frame: pd.DataFrame
+    stats: TopicStats
+    problems: ProblemLog
+
+
+def _channels(scan: Scan, problems: ProblemLog) -> dict[int, Channel]:
+    """Return the channels, with lost channel records of cuelab files reconstructed."""
     channels = dict(scan.channels)
     unknown = sorted(set(scan.messages) - set(channels))
     library = scan.header.library if scan.header else ""
@@ -350,6 +375,17 @@ def _topics(scan: Scan, problems: ProblemLog, selected: tuple[str, ...], full_va
             "channel",
             "channel records lost; channel ids mapped to cuelab's fixed topic order (format 1)",
         )
+    return channels
+
+
+def _topics(
+    scan: Scan,
+    problems: ProblemLog,
+    selected: tuple[str, ...],
+    full_validation: bool,
+    done: Mapping[int, _TopicResult],
+):
+    channels = _channels(scan, problems)
     frames: dict[str, pd.DataFrame] = {}
     stats: dict[str, TopicStats] = {}
     channel_metadata: dict[str, Mapping[str, str]] = {}
@@ -361,42 +397,55 @@ def _topics(scan: Scan, problems: ProblemLog, selected: tuple[str, ...], full_va
                 f"{len(messages)} messages on unknown channel {channel_id} (no channel record)",
             )
     for channel_id, channel in sorted(channels.items()):
-        messages = scan.messages.get(channel_id)
         topic = TOPICS.get(channel.topic)
         if topic is None:
+            messages = scan.messages.get(channel_id)
             other[channel.topic] = len(messages) if messages else 0
             continue
         if topic.name not in selected:
             continue
         channel_metadata[topic.name] = dict(channel.metadata)
-        schema = scan.schemas.get(channel.schema_id)
-        if schema is not None and schema.name != topic.schema_name:
-            problems.add(
-                "channel", f"schema {schema.name!r}, expected {topic.schema_name!r}", topic.name
-            )
-        if messages is None:
-            frames[topic.name] = _frame(topic, DecodedTopic({}, np.zeros(0, np.int64)), [])
-            continue
-        decoded = decode_topic(topic, messages.payloads())
-        for position, reason in decoded.errors:
-            problems.add("schema", reason, topic.name, int(messages.sequence[position]))
-        if full_validation and schema is not None:
-            validate_fully(topic, schema, messages, problems)
-        record = messages.sequence[decoded.rows]
-        frame = _frame(topic, decoded, record)
-        gaps = check_times(topic, frame, messages.log_time[decoded.rows], problems)
-        check_records(topic, messages.sequence, problems)
-        if topic is CONTINUOUS:
-            gaps = check_knob(frame, channel.metadata, problems)
-        if topic is SECTION:
-            check_sections(frame, problems)
-        frames[topic.name] = frame
-        stats[topic.name] = TopicStats(len(messages), len(decoded.errors), *gaps)
+        result = done.get(channel_id) or _topic(
+            problems.path, scan, channel_id, channel, topic, full_validation
+        )
+        problems.extend(result.problems)
+        frames[topic.name] = result.frame
+        stats[topic.name] = result.stats
     for name in selected:
         frames.setdefault(name, _frame(TOPICS[name], DecodedTopic({}, np.zeros(0, np.int64)), []))
         stats.setdefault(name, TopicStats())
     frames = {name: frames[name] for name in selected}
     return frames, channel_metadata, other, {name: stats[name] for name in selected}
+
+
+def _topic(
+    path: str, scan: Scan, channel_id: int, channel: Channel, topic: Topic, full_validation: bool
+) -> _TopicResult:
+    """Decode and check the messages of one channel; its problems in a log of their own."""
+    problems = ProblemLog(path)
+    messages = scan.messages.get(channel_id)
+    schema = scan.schemas.get(channel.schema_id)
+    if schema is not None and schema.name != topic.schema_name:
+        problems.add(
+            "channel", f"schema {schema.name!r}, expected {topic.schema_name!r}", topic.name
+        )
+    if messages is None:
+        empty = _frame(topic, DecodedTopic({}, np.zeros(0, np.int64)), [])
+        return _TopicResult(empty, TopicStats(), problems)
+    decoded = decode_topic(topic, messages.payloads())
+    for position, reason in decoded.errors:
+        problems.add("schema", reason, topic.name, int(messages.sequence[position]))
+    if full_validation and schema is not None:
+        validate_fully(topic, schema, messages, problems)
+    record = messages.sequence[decoded.rows]
+    frame = _frame(topic, decoded, record)
+    gaps = check_times(topic, frame, messages.log_time[decoded.rows], problems)
+    check_records(topic, messages.sequence, problems)
+    if topic is CONTINUOUS:
+        gaps = check_knob(frame, channel.metadata, problems)
+    if topic is SECTION:
+        check_sections(frame, problems)
+    return _TopicResult(frame, TopicStats(len(messages), len(decoded.errors), *gaps), problems)
 
 
 def _frame(topic: Topic, decoded: DecodedTopic, record: Any) -> pd.DataFrame:
@@ -455,6 +504,34 @@ def _read_quietly(path: Path, topics: tuple[str, ...], full_validation: bool) ->
     return read_recording(path, topics=topics, full_validation=full_validation, warn=False)
 
 
+def _read_part(path: Path, topics: tuple[str, ...], full_validation: bool) -> dict:
+    """Decode and check the channels of ``topics`` only; return the results by channel id."""
+    return _decode_part(path, _scan(path), topics, full_validation)
+
+
+def _decode_part(path: Path, scan: Scan, topics: tuple[str, ...], full_validation: bool) -> dict:
+    channels = _channels(scan, ProblemLog(str(path)))
+    return {
+        channel_id: _topic(
+            str(path), scan, channel_id, channel, TOPICS[channel.topic], full_validation
+        )
+        for channel_id, channel in sorted(channels.items())
+        if channel.topic in topics
+    }
+
+
+def _halves(topics: tuple[str, ...]) -> tuple[tuple[str, ...], tuple[str, ...]]:
+    """Split topics in two parts of about equal decoding work (columns x rate, greedy)."""
+    parts: tuple[list[str], list[str]] = ([], [])
+    work = [0.0, 0.0]
+    weight = {name: len(TOPICS[name].columns) * (TOPICS[name].rate_hz or 1.0) for name in topics}
+    for name in sorted(topics, key=weight.get, reverse=True):
+        lighter = int(work[1] < work[0])
+        parts[lighter].append(name)
+        work[lighter] += weight[name]
+    return tuple(parts[0]), tuple(parts[1])
+
+
 def read_trials(
     paths: Iterable[str | Path],
     *,
@@ -465,8 +542,9 @@ def read_trials(
     """Read several recordings (e.g. a participant's trials), in ``processes`` processes.
 
     The calling process reads its share too; results come back in the order of ``paths``.
-    Warnings about recovered recordings are emitted here, in the calling process. Other
-    parameters as :func:`read_recording`.
+    With two processes and an odd number of files, the topics of the last file are split
+    between the two, so that both have the same work. Warnings about recovered recordings
+    are emitted here, in the calling process. Other parameters as :func:`read_recording`.
     """
     paths = [Path(p) for p in paths]
     selected = _selection(topics)
@@ -485,8 +563,10 @@ def _read_parallel(paths: Sequence[Path], processes: int, topics: tuple, full_va
 
     method = "fork" if "fork" in multiprocessing.get_all_start_methods() else "spawn"
     context = multiprocessing.get_context(method)
-    mine = list(range(0, len(paths), processes))
-    theirs = [k for k in range(len(paths)) if k % processes]
+    split = processes == 2 and len(paths) % 2 == 1 and len(topics) > 1
+    whole = len(paths) - 1 if split else len(paths)
+    mine = list(range(0, whole, processes))
+    theirs = [k for k in range(whole) if k % processes]
     results: dict[int, Recording] = {}
     gc.freeze()  # forked children must not touch (and so copy) the parent's objects in a GC pass
     try:
@@ -494,10 +574,27 @@ def _read_parallel(paths: Sequence[Path], processes: int, topics: tuple, full_va
             futures = {
                 k: pool.submit(_read_quietly, paths[k], topics, full_validation) for k in theirs
             }
+            if split:  # the other process decodes one half of the last file's topics
+                local, remote = _halves(topics)
+                part = pool.submit(_read_part, paths[-1], remote, full_validation)
             for k in mine:
                 results[k] = _read_quietly(paths[k], topics, full_validation)
+            if split:
+                results[whole] = _read_split(paths[-1], topics, local, full_validation, part)
             for k, future in futures.items():
                 results[k] = future.result()
     finally:
         gc.unfreeze()
     return [results[k] for k in range(len(paths))]
+
+
+def _read_split(
+    path: Path, topics: tuple, local: tuple, full_validation: bool, part: Any
+) -> Recording:
+    """Read a file, decoding the ``local`` topics here and taking the others from ``part``.
+
+    ``part`` is the future of :func:`_read_part` of the other topics in another process.
+    """
+    scan = _scan(path)
+    done = _decode_part(path, scan, local, full_validation)
+    return _read(path, topics, full_validation, done | part.result(), scan)

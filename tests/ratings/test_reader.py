@@ -303,6 +303,43 @@ def test_read_trials_in_two_processes_equals_reading_one_by_one(trial, tmp_path)
         read_trials([path], topics=["/x"])
 
 
+def test_a_damaged_last_file_split_between_two_processes_reads_as_one_by_one(trial, tmp_path):
+    """With an odd number of files the last one's topics are decoded in two processes."""
+    items = [("/sim/cues", _cues(k), t_to_ns(k / 100), k) for k in range(300)]
+    for k in range(20, 35):  # 15 invalid messages: 10 listed, the rest summarised
+        items[k] = (
+            "/sim/cues",
+            {"t": k / 100, "f": [0.0], "omega": [0.0] * 3},
+            t_to_ns(k / 100),
+            k,
+        )
+    vehicle = [_vehicle(k) for k in range(300) if not 100 <= k < 110]  # a gap
+    items += [("/vehicle/motion", m, t_to_ns(m["t"]), k) for k, m in enumerate(vehicle)]
+    knob = [{"t": k / 100, "value": None, "raw": None, "seq": k + k // 50} for k in range(300)]
+    items += [("/rating/continuous", m, t_to_ns(m["t"]), k) for k, m in enumerate(knob)]
+    items.sort(key=lambda item: item[2])
+    damaged = tmp_path / "damaged.mcap"
+    _raw_file(damaged, items, chunk_size=4096)
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(damaged.read_bytes()[: int(damaged.stat().st_size * 0.8)])
+    path, _ = trial
+    for last in (damaged, cut):
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RecoveredRecordingWarning)
+            parallel = read_trials([path, path, last], processes=2)[-1]
+            serial = read_recording(last)
+        assert len(serial.problems) > 15 and {p.topic for p in serial.problems} >= {
+            "/sim/cues",
+            "/vehicle/motion",
+            "/rating/continuous",
+        }
+        assert parallel.problems == serial.problems
+        assert parallel.stats == serial.stats and parallel.loss == serial.loss
+        assert parallel.channel_metadata == serial.channel_metadata
+        for name in TOPICS:
+            assert parallel[name].equals(serial[name]), name
+
+
 def test_unreadable_files_raise_clean_errors(tmp_path):
     with pytest.raises(RecordingNotFoundError, match="recording not found"):
         read_recording(tmp_path / "none.mcap")
