@@ -89,10 +89,14 @@ class ProblemLog:
 
     def extend(self, other: ProblemLog) -> None:
         """Add the problems of another log as if they had been added here, in order."""
-        for (kind, topic), count in other._counts.items():
-            room = max(0, _MAX_PER_KIND - self._counts.get((kind, topic), 0))
-            self.items.extend([p for p in other.items if (p.kind, p.topic) == (kind, topic)][:room])
-            self._counts[(kind, topic)] = self._counts.get((kind, topic), 0) + count
+        room = {key: max(0, _MAX_PER_KIND - self._counts.get(key, 0)) for key in other._counts}
+        for problem in other.items:
+            key = (problem.kind, problem.topic)
+            if room[key]:
+                self.items.append(problem)
+                room[key] -= 1
+        for key, count in other._counts.items():
+            self._counts[key] = self._counts.get(key, 0) + count
 
     def summarise(self) -> tuple[Problem, ...]:
         """Return the listed problems plus one summary per kind with more than the limit."""

@@ -7,6 +7,7 @@ from mcap.reader import make_reader
 from mcap.well_known import MessageEncoding, SchemaEncoding
 from mcap.writer import IndexType, Writer
 
+from ratings._checks import ProblemLog
 from ratings._decode import BATCH, check_message
 from ratings.exceptions import RecordingError, RecordingFormatError, RecordingNotFoundError
 from ratings.metadata import TrialMetadata
@@ -373,3 +374,21 @@ def test_dataframe_conventions(trial):
     assert recording.duration == pytest.approx(8.0)
     with pytest.raises(KeyError, match="no field 'g'"):
         recording.array("/sim/cues", "g")
+
+
+def test_problem_logs_merged_per_topic_equal_one_log():
+    adds = [("schema", "/a"), ("time", "/a")] * 7 + [("gap", "/b")] * 12
+    adds += [("schema", "/a")] * 5  # the same topic again (a second channel of it)
+    one = ProblemLog("f.mcap")
+    for k, (kind, topic) in enumerate(adds):
+        one.add(kind, f"problem {k}", topic, k)
+    merged, part = ProblemLog("f.mcap"), None
+    for k, (kind, topic) in enumerate(adds):
+        if part is None or k in (14, 26):  # a new log where another channel starts
+            if part is not None:
+                merged.extend(part)
+            part = ProblemLog("f.mcap")
+        part.add(kind, f"problem {k}", topic, k)
+    merged.extend(part)
+    assert merged.summarise() == one.summarise()
+    assert len(one.summarise()) == 10 + 7 + 10 + 2  # listed, then two summaries
