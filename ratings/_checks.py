@@ -87,6 +87,17 @@ class ProblemLog:
         if self._counts[key] <= _MAX_PER_KIND:
             self.items.append(Problem(self.path, kind, message, topic, index))
 
+    def extend(self, other: ProblemLog) -> None:
+        """Add the problems of another log as if they had been added here, in order."""
+        room = {key: max(0, _MAX_PER_KIND - self._counts.get(key, 0)) for key in other._counts}
+        for problem in other.items:
+            key = (problem.kind, problem.topic)
+            if room[key]:
+                self.items.append(problem)
+                room[key] -= 1
+        for key, count in other._counts.items():
+            self._counts[key] = self._counts.get(key, 0) + count
+
     def summarise(self) -> tuple[Problem, ...]:
         """Return the listed problems plus one summary per kind with more than the limit."""
         extra = [

@@ -7,6 +7,8 @@ from mcap.reader import make_reader
 from mcap.well_known import MessageEncoding, SchemaEncoding
 from mcap.writer import IndexType, Writer
 
+from ratings._checks import ProblemLog
+from ratings._decode import BATCH, check_message
 from ratings.exceptions import RecordingError, RecordingFormatError, RecordingNotFoundError
 from ratings.metadata import TrialMetadata
 from ratings.reader import RecoveredRecordingWarning, read_recording, read_trials
@@ -137,6 +139,51 @@ def test_invalid_messages_are_reported_with_topic_and_record(tmp_path):
     assert recording.finished  # a well-formed file with bad content
 
 
+def test_invalid_messages_in_later_batches_are_named_like_the_single_message_check(tmp_path):
+    """Batched decoding rejects what the one-message check rejects, with the same reason."""
+    n = BATCH * 2 + 10
+    items = [("/vehicle/motion", _vehicle(k), t_to_ns(k / 100), k) for k in range(n)]
+    bad = {
+        5: {**_vehicle(5), "speed": True},  # a boolean is not a number
+        BATCH + 1: {k: v for k, v in _vehicle(BATCH + 1).items() if k != "heading"},
+        BATCH + 7: {**_vehicle(BATCH + 7), "section": 1.5},  # integer field
+        2 * BATCH + 3: {**_vehicle(2 * BATCH + 3), "extra": 0.0},  # unknown key
+        2 * BATCH + 4: {**_vehicle(2 * BATCH + 4), "omega": [0.0, 1.0]},  # vector length
+        2 * BATCH + 5: {**_vehicle(2 * BATCH + 5), "section": -1},  # below the minimum
+    }
+    for k, message in bad.items():
+        items[k] = ("/vehicle/motion", message, t_to_ns(k / 100), k)
+    path = tmp_path / "bad.mcap"
+    _raw_file(path, items)
+    recording = read_recording(path)
+    schema = [p for p in recording.problems if p.kind == "schema"]
+    topic = TOPICS["/vehicle/motion"]
+    expected = [check_message(topic, json.dumps(bad[k]).encode()) for k in sorted(bad)]
+    assert [(p.path, p.topic, p.index, p.message) for p in schema] == [
+        (str(path), "/vehicle/motion", k, reason)
+        for k, reason in zip(sorted(bad), expected, strict=True)
+    ]
+    fields = ["$.speed", "`heading`", "$.section", "`extra`", "$.omega", "$.section"]
+    assert all(f in reason for f, reason in zip(fields, expected, strict=True)), expected
+    frame = recording["/vehicle/motion"]
+    assert frame.index.tolist() == [k for k in range(n) if k not in bad]
+    assert frame["omega_z [rad/s]"].tolist() == [float(k) for k in range(n) if k not in bad]
+    assert frame["section"].dtype == np.int64
+
+
+def _vehicle(k):
+    return {
+        "t": k / 100,
+        "f": [0.0, 0.0, 9.81],
+        "omega": [0.0, 0.0, float(k)],
+        "p": [float(k), 0.0, 0.0],
+        "heading": 0.0,
+        "speed": 10.0,
+        "s": float(k),
+        "section": k % 3,
+    }
+
+
 def test_time_gaps_sequences_knob_calibration_and_section_chains_are_checked(tmp_path):
     cues = [("/sim/cues", _cues(k), t_to_ns(k / 100), k) for k in range(20) if k not in (5, 6, 7)]
     cues[10] = ("/sim/cues", _cues(13), t_to_ns(0.1305), 13)  # log time != t
@@ -257,6 +304,43 @@ def test_read_trials_in_two_processes_equals_reading_one_by_one(trial, tmp_path)
         read_trials([path], topics=["/x"])
 
 
+def test_a_damaged_last_file_split_between_two_processes_reads_as_one_by_one(trial, tmp_path):
+    """With an odd number of files the last one's topics are decoded in two processes."""
+    items = [("/sim/cues", _cues(k), t_to_ns(k / 100), k) for k in range(300)]
+    for k in range(20, 35):  # 15 invalid messages: 10 listed, the rest summarised
+        items[k] = (
+            "/sim/cues",
+            {"t": k / 100, "f": [0.0], "omega": [0.0] * 3},
+            t_to_ns(k / 100),
+            k,
+        )
+    vehicle = [_vehicle(k) for k in range(300) if not 100 <= k < 110]  # a gap
+    items += [("/vehicle/motion", m, t_to_ns(m["t"]), k) for k, m in enumerate(vehicle)]
+    knob = [{"t": k / 100, "value": None, "raw": None, "seq": k + k // 50} for k in range(300)]
+    items += [("/rating/continuous", m, t_to_ns(m["t"]), k) for k, m in enumerate(knob)]
+    items.sort(key=lambda item: item[2])
+    damaged = tmp_path / "damaged.mcap"
+    _raw_file(damaged, items, chunk_size=4096)
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(damaged.read_bytes()[: int(damaged.stat().st_size * 0.8)])
+    path, _ = trial
+    for last in (damaged, cut):
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RecoveredRecordingWarning)
+            parallel = read_trials([path, path, last], processes=2)[-1]
+            serial = read_recording(last)
+        assert len(serial.problems) > 15 and {p.topic for p in serial.problems} >= {
+            "/sim/cues",
+            "/vehicle/motion",
+            "/rating/continuous",
+        }
+        assert parallel.problems == serial.problems
+        assert parallel.stats == serial.stats and parallel.loss == serial.loss
+        assert parallel.channel_metadata == serial.channel_metadata
+        for name in TOPICS:
+            assert parallel[name].equals(serial[name]), name
+
+
 def test_unreadable_files_raise_clean_errors(tmp_path):
     with pytest.raises(RecordingNotFoundError, match="recording not found"):
         read_recording(tmp_path / "none.mcap")
@@ -290,3 +374,21 @@ def test_dataframe_conventions(trial):
     assert recording.duration == pytest.approx(8.0)
     with pytest.raises(KeyError, match="no field 'g'"):
         recording.array("/sim/cues", "g")
+
+
+def test_problem_logs_merged_per_topic_equal_one_log():
+    adds = [("schema", "/a"), ("time", "/a")] * 7 + [("gap", "/b")] * 12
+    adds += [("schema", "/a")] * 5  # the same topic again (a second channel of it)
+    one = ProblemLog("f.mcap")
+    for k, (kind, topic) in enumerate(adds):
+        one.add(kind, f"problem {k}", topic, k)
+    merged, part = ProblemLog("f.mcap"), None
+    for k, (kind, topic) in enumerate(adds):
+        if part is None or k in (14, 26):  # a new log where another channel starts
+            if part is not None:
+                merged.extend(part)
+            part = ProblemLog("f.mcap")
+        part.add(kind, f"problem {k}", topic, k)
+    merged.extend(part)
+    assert merged.summarise() == one.summarise()
+    assert len(one.summarise()) == 10 + 7 + 10 + 2  # listed, then two summaries
