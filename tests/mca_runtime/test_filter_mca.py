@@ -81,7 +81,12 @@ def test_prepositioning_must_fit_the_tripod(dim):
 
 
 def test_registered_as_filt(dim):
-    assert isinstance(make_mca("filt", dim, {"k_x": "0.3"}), FilterMca)
+    registered = make_mca("filt", dim, {"k_x": "0.3"})
+    assert isinstance(registered, FilterMca)
+    # the registry forwards the parameters: the same configuration as the direct factory
+    assert registered.config == make_filter_mca(dim, {"k_x": "0.3"}).config
+    assert registered.config.scaling.k_x == 0.3
+    assert registered.config != make_filter_mca(dim, {}).config
 
 
 # --- frequency divider (eq. 3.1-3.2) -----------------------------------------------------
