@@ -44,7 +44,11 @@ def test_a_thesis_ch8_session_completes_with_every_recording_valid(tmp_path):
     assert result.stopped == "completed" and study.participant("P01").synthetic
     done = [t for t in study.trials("P01") if t.status == "completed"]
     assert [t.phase for t in done] == ["training"] + ["open-loop"] * 4 + ["closed-loop"] * 4
+    stored = study.ratings("P01")
     for trial in done:
+        pr = [r.value for r in stored if r.trial_id == trial.id and r.kind == "PR"]
+        spr_stored = {r.section: r.value for r in stored
+                      if r.trial_id == trial.id and r.kind == "SPR"}
         recording = read_recording(study.directory / trial.file, full_validation=True)
         assert recording.clean, (trial.file, recording.problems)
         assert recording.metadata.synthetic and recording.metadata.study == "thesis-ch8"
@@ -52,13 +56,16 @@ def test_a_thesis_ch8_session_completes_with_every_recording_valid(tmp_path):
         assert len(recording["/vehicle/motion"]) == n
         if trial.phase == "open-loop":
             assert len(recording["/rating/continuous"]) == n
-            assert recording.effective_posthoc_rating() is not None
+            # the rating logged in the recording is the one the store holds for the trial
+            assert len(pr) == 1 and recording.effective_posthoc_rating() == pr[0]
+            assert spr_stored == {}
         if trial.phase == "closed-loop":
             assert len(recording["/rating/continuous"]) == 0
             spr = recording.effective_section_ratings()
             assert list(spr.index) == [1, 2, 3, 4, 5, 6, 7]
             assert spr["value"].between(0, 10).all()
-            assert recording.effective_posthoc_rating() >= 0
+            assert spr["value"].to_dict() == spr_stored
+            assert len(pr) == 1 and recording.effective_posthoc_rating() == pr[0]
     breaks = [e for e in study.events("P01") if e["kind"] == "break"]
     assert [e["planned_s"] for e in breaks] == [120.0] * 4   # after 4 ratings, after drives 1-3
     ratings = study.ratings("P01")
