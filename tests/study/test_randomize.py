@@ -81,7 +81,9 @@ def test_pairwise_pairs_contain_both_conditions_in_both_orders():
         for pair in pairs:
             assert sorted(pair) == ["FILT", "HYB"]
             first_of_pairs[pair[0]] += 1
-    assert first_of_pairs["FILT"] > 0 and first_of_pairs["HYB"] > 0
+    # the order within a pair is a fair coin: 80 pairs, FILT first about half the time
+    assert first_of_pairs["FILT"] + first_of_pairs["HYB"] == 80
+    assert stats.binomtest(first_of_pairs["FILT"], 80).pvalue > 0.01
     with pytest.raises(PlanError, match="'pairwise' expects exactly 2 conditions, found 3"):
         order("pairwise")
 
