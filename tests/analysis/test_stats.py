@@ -469,8 +469,18 @@ def test_results_unpack_and_flatten_to_rows():
 
 def test_pairwise_row_has_holm_fields():
     data = np.random.default_rng(15).normal(size=(10, 3)) + np.array([0, 1, 2])
-    row = stats.posthoc_pairwise(data)[0].to_row("CR")
-    assert {"p_holm", "reject", "test", "measure"} <= set(row)
+    rows = [pair.to_row("CR") for pair in stats.posthoc_pairwise(data)]
+    assert [row["conditions"] for row in rows] == [
+        "condition 1 vs condition 2", "condition 1 vs condition 3", "condition 2 vs condition 3"]
+    # each row carries its own pair's test and the Holm correction over the three pairs
+    for row, (a, b) in zip(rows, [(0, 1), (0, 2), (1, 2)], strict=True):
+        direct = stats.paired_test(data[:, a], data[:, b])
+        assert row["measure"] == "CR" and row["test"] == direct.test
+        assert (row["statistic"], row["p"]) == (direct.statistic, direct.p)
+    np.testing.assert_allclose([row["p_holm"] for row in rows],
+                               _holm(np.array([row["p"] for row in rows])))
+    assert [row["reject"] for row in rows] == [row["p_holm"] < 0.05 for row in rows]
+    assert any(row["reject"] for row in rows)  # the shifts are large enough for one pair
 
 
 # ---------------------------------------------------------------- correlation / descriptives
