@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 
 from mca_runtime.exceptions import McaRuntimeError
-from mca_runtime.mca import McaEvent, McaStep, make_mca, run_streaming
+from mca_runtime.mca import MCA_FACTORIES, McaEvent, McaStep, make_mca, run_streaming
 from mca_runtime.motion import SimCommand, VehicleMotion
 
 
@@ -38,5 +38,7 @@ def test_run_streaming_collects_commands_diagnostics_and_events():
 
 
 def test_unknown_kind_lists_known():
-    with pytest.raises(McaRuntimeError, match="unknown MCA kind 'nope'"):
+    with pytest.raises(McaRuntimeError, match="unknown MCA kind 'nope'; known kinds: ") as error:
         make_mca("nope", definition=None)
+    listed = str(error.value).split("known kinds: ")[1].split(", ")
+    assert set(listed) == set(MCA_FACTORIES) and {"filt", "mpc", "off", "hyb"} <= set(listed)

@@ -53,4 +53,9 @@ def test_sim_motion_from_commands_round_trip():
     ]
     motion = SimMotion.from_commands(commands)
     assert motion.pos.shape == (4, len(DOF_NAMES))
-    np.testing.assert_array_equal(motion.command(2).vel, commands[2].vel)
+    for k, sent in enumerate(commands):  # every sample and level comes back where it was put
+        back = motion.command(k)
+        assert back.t == sent.t
+        for level in ("pos", "vel", "acc"):
+            np.testing.assert_array_equal(getattr(back, level), getattr(sent, level))
+            np.testing.assert_array_equal(getattr(motion, level)[k], getattr(sent, level))
