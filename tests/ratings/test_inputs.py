@@ -1,3 +1,5 @@
+from datetime import UTC, datetime
+
 import pytest
 
 from ratings.exceptions import RatingInputError
@@ -15,7 +17,11 @@ WALL = "2025-03-01T09:15:02+00:00"
 def test_posthoc_rating_has_provenance_and_may_exceed_ten():
     rating = PosthocRating(t=300.0, value=12.0, entered_by="EL1", wall_time=WALL)
     assert rating.message() == {"t": 300.0, "value": 12.0, "entered_by": "EL1", "wall_time": WALL}
-    assert PosthocRating(1.0, 3.0, "EL1").wall_time.endswith("+00:00")  # now, in UTC
+    before = datetime.now(UTC).replace(microsecond=0)
+    stamped = PosthocRating(1.0, 3.0, "EL1").wall_time  # default: now, in UTC
+    after = datetime.now(UTC)
+    assert stamped.endswith("+00:00")
+    assert before <= datetime.fromisoformat(stamped) <= after
 
 
 @pytest.mark.parametrize(
