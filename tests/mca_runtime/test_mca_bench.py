@@ -39,6 +39,8 @@ def test_cli_bench_prints_json(tmp_path, capsys):
     result = json.loads(capsys.readouterr().out)
     assert result["steps"] == 60 and result["qp"]["solver"] == "osqp"
     assert result["params"] == {"horizons": "24,4,8", "solver": "osqp"}
+    assert result["qp"]["horizons"] == [24, 4, 8]  # the parameters reached the MCA
+    assert result["solver_status"] == {"solved": 60} and result["limits"]["in_limits"]
 
 
 def test_cli_bench_rejects_a_malformed_param(tmp_path, capsys):
