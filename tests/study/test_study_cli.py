@@ -1,26 +1,11 @@
 import re
 
-import pytest
-
 import protocols
 from cuelab.cli import main
 from study.folder import Study
 
-SHIPPED_MANOEUVRES = ["thesis-urban.toml", "thesis-urban-7.toml", "training.toml"]
 
-
-@pytest.fixture
-def thesis_manoeuvres(monkeypatch):
-    """Pretend the thesis manoeuvres are shipped (another part of cuelab provides them)."""
-    real = protocols.list_names
-
-    def list_names(kind, suffix=""):
-        return SHIPPED_MANOEUVRES if kind == "manoeuvres" else real(kind, suffix)
-
-    monkeypatch.setattr(protocols, "list_names", list_names)
-
-
-def test_init_plan_status_participant_add(tmp_path, capsys, thesis_manoeuvres):
+def test_init_plan_status_participant_add(tmp_path, capsys):
     folder = tmp_path / "ch7"
     assert main(["study", "init", "thesis-ch7", str(folder)]) == 0
     out = capsys.readouterr().out
@@ -60,7 +45,7 @@ def test_init_plan_status_participant_add(tmp_path, capsys, thesis_manoeuvres):
     assert re.search(r"S01\s+synthetic\s+enrolled\s+0/11", out)
 
 
-def test_user_errors_exit_2_with_one_clear_line(tmp_path, capsys, thesis_manoeuvres):
+def test_user_errors_exit_2_with_one_clear_line(tmp_path, capsys):
     folder = tmp_path / "ch8"
     assert main(["study", "init", "thesis-ch8", str(folder)]) == 0
     assert main(["participant", "add", str(folder), "P01"]) == 0
@@ -76,11 +61,14 @@ def test_user_errors_exit_2_with_one_clear_line(tmp_path, capsys, thesis_manoeuv
     assert "expected protocol.toml" in capsys.readouterr().err
 
 
-def test_init_refuses_unknown_manoeuvres(tmp_path, capsys, monkeypatch):
-    real = protocols.list_names
-    monkeypatch.setattr(protocols, "list_names",
-                        lambda kind, suffix="": [] if kind == "manoeuvres" else real(kind, suffix))
-    assert main(["study", "init", "thesis-ch6", str(tmp_path / "ch6")]) == 2
+def test_init_refuses_unknown_manoeuvres(tmp_path, capsys):
+    text = protocols.data_path("studies", "thesis-ch6.toml").read_text(encoding="utf-8")
+    assert 'manoeuvre = "training"' in text
+    source = tmp_path / "unshipped.toml"
+    source.write_text(text.replace('manoeuvre = "training"', 'manoeuvre = "no-such-drive"', 1),
+                      encoding="utf-8")
+    assert main(["study", "init", str(source), str(tmp_path / "ch6")]) == 2
     err = capsys.readouterr().err
-    assert "phases[0].manoeuvre: expected a shipped manoeuvre" in err and '"training"' in err
+    assert "phases[0].manoeuvre: expected a shipped manoeuvre" in err
+    assert '"no-such-drive"' in err
     assert not (tmp_path / "ch6").exists()
