@@ -112,11 +112,17 @@ def test_block_means_skip_lost_and_invalid_knob_samples(tmp_path):
     assert derived["info"]["knob_flags"] == {"ok": 45, "no_value": 5}
 
 
-def test_corrected_pr_uses_the_current_value_with_provenance(planted_data):
+def test_corrected_pr_uses_the_current_value_with_provenance(planted, planted_data):
     participant, index = CORRECTED
     row = planted_data.pr[(planted_data.pr["participant"] == participant)
                           & (planted_data.pr["trial"] == index)].iloc[0]
     assert row["source"] == "study.db" and row["corrections"] == 1
+    with Study.open(planted.directory) as study:
+        chain = [r for r in study.ratings(participant, current_only=False)
+                 if r.index == index and r.kind == "PR"]
+    first, final = chain  # the first entry and its correction
+    assert final.replaces == first.id and first.value != final.value
+    assert (row["pr"], row["rating_id"]) == (final.value, final.id)
     assert row["pr"] == row["recorded"]  # the recording has the final value only
     assert row["entered_by"] == "leader:test"
     notes = planted_data.quality[planted_data.quality["category"] == "rating"]
