@@ -3,6 +3,7 @@ import dataclasses
 import numpy as np
 import pandas as pd
 import pytest
+from scipy import stats as sps
 
 from analysis.exceptions import StudyDataError
 from analysis.omi import CHANNELS
@@ -211,8 +212,27 @@ def test_zero_offset_option_reaches_the_fit(planted_data):
     assert set(own["offset_mode"]) == {"zero"}
 
 
-def test_validity_rows(planted_analysis):
+def test_validity_rows(planted_data, planted_analysis):
     validity = planted_analysis.validity
+    # independent recomputation of "max CR vs PR" (Table 7.2 row 1) and "max SPR vs PR"
+    included = planted_analysis.included
+    cr = planted_data.cr[(planted_data.cr["block"] == "main")
+                         & planted_data.cr["participant"].isin(included)]
+    pr = planted_data.pr[planted_data.pr["participant"].isin(included)]
+    spr = planted_data.spr[planted_data.spr["participant"].isin(included)]
+    peak_cr = cr.groupby(["participant", "condition", "trial"])["cr"].max()
+    peak_spr = spr.groupby(["participant", "condition", "trial"])["spr"].max()
+    for kind, peaks in (("max CR vs PR", peak_cr), ("max SPR vs PR", peak_spr)):
+        rows = validity[validity["kind"] == kind].set_index("condition")
+        conditions = peaks.index.get_level_values("condition").unique()
+        assert sorted(rows.index) == sorted(conditions)
+        for condition in conditions:
+            x = peaks.xs(condition, level="condition").groupby("participant").mean()
+            y = pr[pr["condition"] == condition].groupby("participant")["pr"].mean()
+            expected = sps.pearsonr(x, y.loc[x.index])
+            assert rows.loc[condition, "n"] == len(x) == len(included)
+            assert rows.loc[condition, "r"] == pytest.approx(expected.statistic, rel=1e-9)
+            assert rows.loc[condition, "p"] == pytest.approx(expected.pvalue, rel=1e-6)
     kinds = validity["kind"].value_counts()
     assert kinds["max CR vs PR"] == 3
     assert kinds["max CR vs PR, differences"] == 3
