@@ -10,7 +10,9 @@ from mca_runtime.filter_mca import FilterMca, make_filter_mca
 from mca_runtime.kinematics import cues
 from mca_runtime.mca import make_mca, run_streaming
 from mca_runtime.motion import SAMPLE_TIME, VehicleMotion, VehicleSample
+from mca_runtime.rotations import cardan_matrix
 from mca_runtime.simulator import load_simulator
+from mca_runtime.tilt import tilt_angles
 from mca_runtime.workspace import check_workspace
 
 T = SAMPLE_TIME
@@ -173,6 +175,23 @@ def test_tripod_channel_is_the_designed_continuous_filter(dim):
 
 
 # --- tilt coordination (eq. 3.9-3.10) ----------------------------------------------------
+
+
+def test_tilt_angles_turn_gravity_along_the_combined_acceleration():
+    # eq. 3.9-3.10 with both axes at once: gravity seen in the tilted frame (eq. 3.5-3.8,
+    # computed with the Cardan matrix) points along (a_x, a_y, g), the coupling cos φ included
+    rng = np.random.default_rng(7)
+    for a_x, a_y in rng.uniform(-4.0, 4.0, (20, 2)):
+        phi, theta = tilt_angles(a_x, a_y, G, angle_max=1.0)
+        felt = cardan_matrix(phi, theta, 0.0) @ [0.0, 0.0, G]
+        np.testing.assert_allclose(G * felt / felt[2], [a_x, a_y, G], rtol=1e-12)
+        assert np.sign(theta) == -np.sign(a_x) and np.sign(phi) == np.sign(a_y)
+    # each angle is limited to ±angle_max, θ computed with the limited φ
+    limit = math.radians(5.0)
+    phi, theta = tilt_angles(-3.0, 4.0, G, angle_max=limit)
+    assert phi == limit and theta == limit  # atan(4/g) and atan(3 cos φ/g) exceed 5°
+    phi, theta = tilt_angles(0.2, -4.0, G, angle_max=limit)
+    assert phi == -limit and theta == pytest.approx(-math.atan(0.2 * math.cos(limit) / G))
 
 
 @pytest.mark.parametrize("params", [{}, {"tilt.rate_max_deg_s": "1.5", "k_y": "0.8"}])
