@@ -13,6 +13,7 @@ from mca_runtime.mca import make_mca, run_streaming
 from mca_runtime.reference_db import load_reference, reference_inputs, save_reference
 from mca_runtime.simulator import load_simulator
 from mca_runtime.workspace import check_workspace
+from ratings.reader import read_recording
 
 DIM = load_simulator("dim")
 COURSE = "double-lane-change"
@@ -121,6 +122,15 @@ def test_mca_run_records_the_hybrid_mca(reference, tmp_path, capsys):
                    "--reference", str(reference), "--out", str(out)])
     assert status == 0 and out.exists()
     assert "in limits: all" in capsys.readouterr().out
+    # the recording holds the hybrid MCA's commands for that driver, as computed directly
+    recording = read_recording(out, full_validation=True)
+    assert recording.clean and recording.metadata.extra["mca"] == "hyb"
+    online = load_manoeuvre(f"{COURSE}@2")
+    direct = run_streaming(make_mca("hyb", DIM, {"reference": str(reference)}, online), online)
+    for level in ("pos", "vel", "acc"):
+        recorded = np.concatenate([recording.array("/sim/command", f"tripod.{level}"),
+                                   recording.array("/sim/command", f"hexapod.{level}")], axis=1)
+        np.testing.assert_array_equal(recorded, getattr(direct.motion, level))
     status = main(["mca", "reference", "show", str(reference)])
     shown = capsys.readouterr().out
     assert status == 0 and "drivers [0, 1]" in shown and "pre-positioning events" in shown
