@@ -237,8 +237,12 @@ def test_unused_reserve_is_skipped_when_the_experiment_starts(make_study):
     run_trial(study, "P01")
     assert study.start_trial("P01").index == 4
     assert (3, 1, "skipped") in statuses(study)
-    with pytest.raises(IllegalTransitionError):
+    before = statuses(study)
+    with pytest.raises(IllegalTransitionError,
+                       match=r"expected the last drive to be a completed training drive, "
+                             r"found trial 4 \(trial, running\)"):
         study.mark_training_inconsistent("P01")
+    assert statuses(study) == before  # the skipped reserve is not brought back
 
 
 def test_resume_repeats_an_interrupted_trial(make_study, tmp_path):
@@ -377,3 +381,4 @@ def test_condition_params_are_read_only(make_study):
     params = study.protocol.condition("FILT").params
     with pytest.raises(TypeError):
         params["k_x"] = 1.0
+    assert dict(study.protocol.condition("FILT").params) == {"k_x": 0.2}
