@@ -7,7 +7,7 @@ from scipy import stats as sps
 
 from analysis.exceptions import StudyDataError
 from analysis.omi import CHANNELS
-from analysis.planted import planted_pmi
+from analysis.planted import planted_checks, planted_pmi
 from analysis.reliability import assess_reliability, parse_override
 from analysis.study_analysis import AnalysisOptions, analyze_study
 from study.exclusion import ExclusionRules
@@ -97,6 +97,24 @@ def test_the_condition_with_the_smallest_planted_pmi_ranks_best(planted_data, pl
     assert set(checks["check"]) >= {"best condition by CR", "best condition by PR",
                                     "best condition by SPR", "inconsistent raters excluded",
                                     "pooled weights near planted"}
+
+
+def test_the_planted_checks_report_a_wrong_conclusion(planted_data, planted_analysis):
+    # an analysis that keeps the inconsistent rater and ranks CR upside down must fail the
+    # corresponding checks (the checks of the planted study would otherwise pass vacuously)
+    reliability = assess_reliability(planted_data, [parse_override(f"{INCONSISTENT}:include:x")])
+    described = planted_analysis.tests.descriptives.copy()
+    flip = (described["block"] == "main") & (described["measure"] == "CR")
+    described.loc[flip, "mean"] = -described.loc[flip, "mean"]
+    tests = dataclasses.replace(planted_analysis.tests, descriptives=described)
+    checks = planted_checks(planted_data, reliability, tests, planted_analysis.fits,
+                            planted_analysis.included).set_index(["check", "block"])
+    raters = checks.loc[("inconsistent raters excluded", "")]
+    assert not raters["passed"] and (raters["expected"], raters["found"]) == (INCONSISTENT,
+                                                                             "none")
+    cr = checks.loc[("best condition by CR", "main")]
+    assert not cr["passed"] and (cr["expected"], cr["found"]) == ("MCA_OFF", "MCA_BM")
+    assert checks.loc[("best condition by PR", "main"), "passed"]  # untouched
 
 
 def _all_tests(analysis) -> pd.DataFrame:
