@@ -10,7 +10,7 @@ from analysis.omi import CHANNELS
 from analysis.planted import planted_checks, planted_pmi
 from analysis.reliability import assess_reliability, parse_override
 from analysis.study_analysis import AnalysisOptions, analyze_study
-from study.exclusion import ExclusionRules
+from study.exclusion import ExclusionRules, Override
 from tests.analysis.planted_study import (
     CUE_GAINS,
     INCONSISTENT,
@@ -64,6 +64,21 @@ def test_overrides_decide_and_are_recorded(planted_data):
          "reason": "visual inspection, peaks consistent", "source": "analysis"}]
     with pytest.raises(StudyDataError, match="given twice"):
         assess_reliability(planted_data, [override, override])
+    # an override of the protocol is applied too, and recorded as the protocol's
+    rules = dataclasses.replace(planted_data.protocol.exclusion,
+                                overrides=(Override("P01", False, "fell asleep"),))
+    data = dataclasses.replace(planted_data, protocol=dataclasses.replace(
+        planted_data.protocol, exclusion=rules))
+    both = assess_reliability(data, [override])
+    assert both.overrides.to_dict("records") == [
+        {"participant": "P01", "include": False, "reason": "fell asleep", "source": "protocol"},
+        {"participant": INCONSISTENT, "include": True,
+         "reason": "visual inspection, peaks consistent", "source": "analysis"}]
+    table = both.table.set_index("participant")
+    assert not table.loc["P01", "included"] and table.loc[INCONSISTENT, "included"]
+    assert table.loc["P01", "reason"] == "manual: excluded: fell asleep"
+    with pytest.raises(StudyDataError, match=r"P01: given twice \(protocol and analysis\)"):
+        assess_reliability(data, [parse_override("P01:include:awake after all")])
     with pytest.raises(StudyDataError, match=r"expected PARTICIPANT:include\|exclude:REASON"):
         parse_override("P04:maybe:because")
 
