@@ -224,6 +224,14 @@ def test_section_boundaries_levels_and_entered_ratings(trials, rows):
     assert any("section 1 rating (SPR) 3.5" in t and "corrects record 0" in t for t in texts)
     assert any("post-hoc rating (PR) 7 " in t and "corrected by a later entry" in t
                for t in texts)
+    # each SPR line says what it corrects and whether a later record corrects it
+    spr = sorted(t for t in texts if "rating (SPR)" in t)
+    assert [(t.split(" entered")[0], t[t.index("(record"):]) for t in spr] == [
+        ("section 1 rating (SPR) 3.5", "(record 2, corrects record 0)"),
+        ("section 1 rating (SPR) 4", "(record 0, corrected later)"),
+        ("section 2 rating (SPR) 6.5", "(record 1)")]
+    (final_pr,) = [t for t in texts if "post-hoc rating (PR) 12.5 " in t]
+    assert "corrected" not in final_pr
 
 
 def test_actuators_against_their_limits(trials, rows):
