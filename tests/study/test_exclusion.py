@@ -28,6 +28,12 @@ def test_chapter7_inspection_band_and_chapter8_critical_value():
     flagged = decide_inclusion(CH7, "ID5", interitem_r=0.17)
     assert flagged.included and flagged.needs_inspection and "inspection band" in flagged.reason
     assert not decide_inclusion(CH7, "P", interitem_r=0.31).needs_inspection
+    # the edges: 0.15 is not below the critical value and opens the half-open band [0.15, 0.2)
+    at_critical = decide_inclusion(CH7, "P", interitem_r=0.15)
+    assert at_critical.included and at_critical.needs_inspection
+    at_band_end = decide_inclusion(CH7, "P", interitem_r=0.2)
+    assert at_band_end.included and not at_band_end.needs_inspection
+    assert not decide_inclusion(CH7, "P", interitem_r=0.1499).included
     assert not decide_inclusion(CH8, "ID6", pearson_r=0.19).included
     assert decide_inclusion(CH8, "P", pearson_r=0.2).included
 
