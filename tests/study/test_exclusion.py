@@ -16,6 +16,10 @@ CH8 = ExclusionRules("pearson_r", pearson_r_critical=0.2)
     (0.68, 0.12, False),
     (0.68, 0.55, False),
     (0.40, None, False),      # the four with alpha 0.1-0.5
+    (0.65, 0.3, True),        # the closed ranges: alpha 0.65 is borderline,
+    (0.6499, 0.3, False),     # just below it is not,
+    (0.67, 0.15, True),       # and r at either end of [0.15, 0.5] rescues
+    (0.67, 0.5, True),
 ])
 def test_chapter6_alpha_rule(alpha, r, included):
     decision = decide_inclusion(CH6, "P", alpha=alpha, interitem_r=r)
