@@ -103,6 +103,11 @@ def test_end_of_input_is_an_error_not_a_silent_default():
 
 def test_parse_rating_accepts_decimal_commas_and_refuses_non_finite_values():
     assert parse_rating(" 3,5 ", upper=10) == 3.5
+    # both ends of the scale are ratings; above the upper end only without one (PR)
+    assert parse_rating("0", upper=10) == 0.0 and parse_rating("10", upper=10) == 10.0
+    assert parse_rating("12,5", upper=None) == 12.5
+    with pytest.raises(ValueError, match="expected"):
+        parse_rating("10.01", upper=10)
     for text in ("nan", "inf", "-0.5"):
         with pytest.raises(ValueError, match="expected"):
             parse_rating(text, upper=None)
