@@ -24,6 +24,13 @@ def test_posthoc_rating_has_provenance_and_may_exceed_ten():
     assert before <= datetime.fromisoformat(stamped) <= after
 
 
+def test_zero_is_a_rating_and_a_time():
+    # "no incongruence" (0) at the very start of a trial (t = 0) are valid entries
+    assert PosthocRating(0.0, 0.0, "EL1", WALL).message() == {
+        "t": 0.0, "value": 0.0, "entered_by": "EL1", "wall_time": WALL}
+    assert SectionRating(0.0, 1, 0.0, "EL1", WALL).message()["value"] == 0.0
+
+
 @pytest.mark.parametrize(
     ("kwargs", "match"),
     [
