@@ -67,6 +67,21 @@ def test_bad_demographics_are_refused(make_study, kwargs, message):
     assert study.participants() == []
 
 
+def test_demographics_at_the_edges_of_their_ranges(make_study):
+    study = make_study()
+    young = study.enrol_participant("P01", age=16, mileage_km=0)
+    old = study.enrol_participant("P02", age=110, mileage_km=500_000)
+    assert (young.age, young.mileage_km, old.age, old.mileage_km) == (16, 0, 110, 500_000)
+    assert study.enrol_participant("x" * 32).id == "x" * 32
+    for kwargs, message in (({"age": 15}, "participant age"), ({"age": 111}, "participant age"),
+                            ({"mileage_km": 500_001}, "annual mileage"),
+                            ({"participant": "y" * 33}, "participant id")):
+        kwargs = dict(kwargs)
+        with pytest.raises(ParticipantDataError, match=message):
+            study.enrol_participant(kwargs.pop("participant", "P09"), **kwargs)
+    assert [p.id for p in study.participants()] == ["P01", "P02", "x" * 32]
+
+
 def test_a_full_session_runs_every_slot_exactly_once(make_study):
     study = make_study()
     study.enrol_participant("P01")
