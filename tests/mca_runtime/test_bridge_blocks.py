@@ -134,6 +134,22 @@ def test_a_block_drive_delivers_every_sample_once_in_order_and_every_command_is_
     assert (link.received, link.lost, link.duplicated) == (250, 0, 0)
 
 
+def test_the_largest_block_carries_a_whole_drive_in_one_exchange():
+    assert MAX_BLOCK == 256 > MOTION.n
+    emulator = Emulator(EmulatorConfig(lockstep=True), DIM, MOTION).start_background()
+    with Bridge(BridgeConfig(simulator_port=emulator.port, lockstep=True)) as bridge:
+        bridge.start(block=MAX_BLOCK)
+        block = bridge.receive_block()
+        assert (block.seq, block.n) == (0, MOTION.n)
+        np.testing.assert_array_equal(block.records["t"], MOTION.t)
+        t, pos, vel, acc = _commands(0, block.n)
+        assert bridge.send_commands(t, pos, vel, acc, vehicle_seq=0) == 0
+        assert bridge.receive_block() is None and bridge.drive_finished
+        stats = bridge.stop()
+    assert stats.commands_sent == stats.commands_acknowledged == MOTION.n
+    assert emulator.stop().commands_accepted == MOTION.n
+
+
 def test_per_sample_calls_are_refused_in_a_block_run_and_blocks_in_real_time(blocks):
     _, bridge = blocks
     with pytest.raises(BridgeError, match=r"blocks of 64 sample.*use receive_block"):
@@ -142,6 +158,8 @@ def test_per_sample_calls_are_refused_in_a_block_run_and_blocks_in_real_time(blo
         Bridge(BridgeConfig(simulator_port=1)).start(block=2)
     with pytest.raises(BridgeConfigError, match="expected 1-256 samples, got 300"):
         bridge.start(block=300)
+    with pytest.raises(BridgeConfigError, match="expected 1-256 samples, got 0"):
+        bridge.start(block=0)
 
 
 def test_a_real_time_emulator_refuses_a_start_asking_for_blocks():
