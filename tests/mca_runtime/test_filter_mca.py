@@ -56,6 +56,16 @@ def test_presets_and_scaling_shortcut():
     assert tilt.rate_max == pytest.approx(math.radians(2.0))
 
 
+def test_parameter_ranges_include_their_closed_ends():
+    # scalings in [0, 1] (0 switches a channel off, 1 is unscaled), margins in [0, 0.5)
+    ends = load_filter_config({"k_x": "0", "k_y": "1", "supervision.position_margin": "0"})
+    assert (ends.scaling.k_x, ends.scaling.k_y) == (0.0, 1.0)
+    assert ends.supervision.position_margin == 0.0
+    with pytest.raises(McaConfigError, match=r"'supervision.position_margin': expected a number "
+                                             r"in \[0, 0.5\), got 0.5"):
+        load_filter_config({"supervision.position_margin": "0.5"})
+
+
 @pytest.mark.parametrize(
     "params, message",
     [

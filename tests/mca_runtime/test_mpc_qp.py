@@ -3,6 +3,7 @@ import pytest
 import quadprog
 
 from mca_runtime.actuators import actuator_states
+from mca_runtime.exceptions import McaConfigError
 from mca_runtime.mpc_config import mpc_config
 from mca_runtime.mpc_model import (
     KIN,
@@ -277,3 +278,12 @@ def test_time_limits_end_the_solve_without_a_solution():
     assert not daqp.ok and daqp.x is None and daqp.status == "time_limit"
     osqp = OsqpBackend(time_limit=1e-6).solve(problem)
     assert not osqp.ok and osqp.x is None and "time_limit" in osqp.status
+
+
+def test_horizons_accept_the_ends_of_their_ranges_and_refuse_one_past():
+    # 1 <= Hu <= Hp and 2 <= Hc <= Hp (Fig. 5.6): the equalities are valid horizons
+    for hp, hu, hc in ((10, 10, 10), (10, 1, 2), (2, 2, 2)):
+        assert Horizons(hp, hu, hc) == Horizons(prediction=hp, control=hu, constraint=hc)
+    for hp, hu, hc in ((10, 0, 5), (10, 11, 5), (10, 5, 1), (10, 5, 11)):
+        with pytest.raises(McaConfigError, match=rf"Hp={hp}, Hu={hu}, Hc={hc}"):
+            Horizons(hp, hu, hc)
