@@ -3,13 +3,14 @@ import dataclasses
 import numpy as np
 import pandas as pd
 import pytest
+from scipy import stats as sps
 
 from analysis.exceptions import StudyDataError
 from analysis.omi import CHANNELS
-from analysis.planted import planted_pmi
+from analysis.planted import planted_checks, planted_pmi
 from analysis.reliability import assess_reliability, parse_override
 from analysis.study_analysis import AnalysisOptions, analyze_study
-from study.exclusion import ExclusionRules
+from study.exclusion import ExclusionRules, Override
 from tests.analysis.planted_study import (
     CUE_GAINS,
     INCONSISTENT,
@@ -63,6 +64,21 @@ def test_overrides_decide_and_are_recorded(planted_data):
          "reason": "visual inspection, peaks consistent", "source": "analysis"}]
     with pytest.raises(StudyDataError, match="given twice"):
         assess_reliability(planted_data, [override, override])
+    # an override of the protocol is applied too, and recorded as the protocol's
+    rules = dataclasses.replace(planted_data.protocol.exclusion,
+                                overrides=(Override("P01", False, "fell asleep"),))
+    data = dataclasses.replace(planted_data, protocol=dataclasses.replace(
+        planted_data.protocol, exclusion=rules))
+    both = assess_reliability(data, [override])
+    assert both.overrides.to_dict("records") == [
+        {"participant": "P01", "include": False, "reason": "fell asleep", "source": "protocol"},
+        {"participant": INCONSISTENT, "include": True,
+         "reason": "visual inspection, peaks consistent", "source": "analysis"}]
+    table = both.table.set_index("participant")
+    assert not table.loc["P01", "included"] and table.loc[INCONSISTENT, "included"]
+    assert table.loc["P01", "reason"] == "manual: excluded: fell asleep"
+    with pytest.raises(StudyDataError, match=r"P01: given twice \(protocol and analysis\)"):
+        assess_reliability(data, [parse_override("P01:include:awake after all")])
     with pytest.raises(StudyDataError, match=r"expected PARTICIPANT:include\|exclude:REASON"):
         parse_override("P04:maybe:because")
 
@@ -96,6 +112,24 @@ def test_the_condition_with_the_smallest_planted_pmi_ranks_best(planted_data, pl
     assert set(checks["check"]) >= {"best condition by CR", "best condition by PR",
                                     "best condition by SPR", "inconsistent raters excluded",
                                     "pooled weights near planted"}
+
+
+def test_the_planted_checks_report_a_wrong_conclusion(planted_data, planted_analysis):
+    # an analysis that keeps the inconsistent rater and ranks CR upside down must fail the
+    # corresponding checks (the checks of the planted study would otherwise pass vacuously)
+    reliability = assess_reliability(planted_data, [parse_override(f"{INCONSISTENT}:include:x")])
+    described = planted_analysis.tests.descriptives.copy()
+    flip = (described["block"] == "main") & (described["measure"] == "CR")
+    described.loc[flip, "mean"] = -described.loc[flip, "mean"]
+    tests = dataclasses.replace(planted_analysis.tests, descriptives=described)
+    checks = planted_checks(planted_data, reliability, tests, planted_analysis.fits,
+                            planted_analysis.included).set_index(["check", "block"])
+    raters = checks.loc[("inconsistent raters excluded", "")]
+    assert not raters["passed"] and (raters["expected"], raters["found"]) == (INCONSISTENT,
+                                                                             "none")
+    cr = checks.loc[("best condition by CR", "main")]
+    assert not cr["passed"] and (cr["expected"], cr["found"]) == ("MCA_OFF", "MCA_BM")
+    assert checks.loc[("best condition by PR", "main"), "passed"]  # untouched
 
 
 def _all_tests(analysis) -> pd.DataFrame:
@@ -211,8 +245,27 @@ def test_zero_offset_option_reaches_the_fit(planted_data):
     assert set(own["offset_mode"]) == {"zero"}
 
 
-def test_validity_rows(planted_analysis):
+def test_validity_rows(planted_data, planted_analysis):
     validity = planted_analysis.validity
+    # independent recomputation of "max CR vs PR" (Table 7.2 row 1) and "max SPR vs PR"
+    included = planted_analysis.included
+    cr = planted_data.cr[(planted_data.cr["block"] == "main")
+                         & planted_data.cr["participant"].isin(included)]
+    pr = planted_data.pr[planted_data.pr["participant"].isin(included)]
+    spr = planted_data.spr[planted_data.spr["participant"].isin(included)]
+    peak_cr = cr.groupby(["participant", "condition", "trial"])["cr"].max()
+    peak_spr = spr.groupby(["participant", "condition", "trial"])["spr"].max()
+    for kind, peaks in (("max CR vs PR", peak_cr), ("max SPR vs PR", peak_spr)):
+        rows = validity[validity["kind"] == kind].set_index("condition")
+        conditions = peaks.index.get_level_values("condition").unique()
+        assert sorted(rows.index) == sorted(conditions)
+        for condition in conditions:
+            x = peaks.xs(condition, level="condition").groupby("participant").mean()
+            y = pr[pr["condition"] == condition].groupby("participant")["pr"].mean()
+            expected = sps.pearsonr(x, y.loc[x.index])
+            assert rows.loc[condition, "n"] == len(x) == len(included)
+            assert rows.loc[condition, "r"] == pytest.approx(expected.statistic, rel=1e-9)
+            assert rows.loc[condition, "p"] == pytest.approx(expected.pvalue, rel=1e-6)
     kinds = validity["kind"].value_counts()
     assert kinds["max CR vs PR"] == 3
     assert kinds["max CR vs PR, differences"] == 3

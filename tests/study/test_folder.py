@@ -67,6 +67,21 @@ def test_bad_demographics_are_refused(make_study, kwargs, message):
     assert study.participants() == []
 
 
+def test_demographics_at_the_edges_of_their_ranges(make_study):
+    study = make_study()
+    young = study.enrol_participant("P01", age=16, mileage_km=0)
+    old = study.enrol_participant("P02", age=110, mileage_km=500_000)
+    assert (young.age, young.mileage_km, old.age, old.mileage_km) == (16, 0, 110, 500_000)
+    assert study.enrol_participant("x" * 32).id == "x" * 32
+    for kwargs, message in (({"age": 15}, "participant age"), ({"age": 111}, "participant age"),
+                            ({"mileage_km": 500_001}, "annual mileage"),
+                            ({"participant": "y" * 33}, "participant id")):
+        kwargs = dict(kwargs)
+        with pytest.raises(ParticipantDataError, match=message):
+            study.enrol_participant(kwargs.pop("participant", "P09"), **kwargs)
+    assert [p.id for p in study.participants()] == ["P01", "P02", "x" * 32]
+
+
 def test_a_full_session_runs_every_slot_exactly_once(make_study):
     study = make_study()
     study.enrol_participant("P01")
@@ -237,8 +252,12 @@ def test_unused_reserve_is_skipped_when_the_experiment_starts(make_study):
     run_trial(study, "P01")
     assert study.start_trial("P01").index == 4
     assert (3, 1, "skipped") in statuses(study)
-    with pytest.raises(IllegalTransitionError):
+    before = statuses(study)
+    with pytest.raises(IllegalTransitionError,
+                       match=r"expected the last drive to be a completed training drive, "
+                             r"found trial 4 \(trial, running\)"):
         study.mark_training_inconsistent("P01")
+    assert statuses(study) == before  # the skipped reserve is not brought back
 
 
 def test_resume_repeats_an_interrupted_trial(make_study, tmp_path):
@@ -377,3 +396,4 @@ def test_condition_params_are_read_only(make_study):
     params = study.protocol.condition("FILT").params
     with pytest.raises(TypeError):
         params["k_x"] = 1.0
+    assert dict(study.protocol.condition("FILT").params) == {"k_x": 0.2}
