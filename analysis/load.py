@@ -155,14 +155,35 @@ def _section_names(manoeuvre: str) -> dict[int, str]:
     return {k: name for k, name in enumerate(names, start=1)}
 
 
-def _conditions(protocol) -> pd.DataFrame:
+def _motion_source(directory: Path, motion_file: str | None) -> str:
+    """Describe what produced an external condition's motion file (its recorded ``mca``).
+
+    The demo's MCA_BM, for example, is a stand-in computed with MCA_FILT; the report must say
+    so next to the condition rather than leave it to the protocol's name.
+    """
+    if motion_file is None:
+        return ""
+    from ratings.exceptions import RatingsError
+    from ratings.reader import read_recording
+
+    try:
+        recording = read_recording(directory / motion_file, topics=("/trial/events",),
+                                   warn=False)
+    except (OSError, RatingsError) as error:
+        return f"{motion_file} (unreadable: {error})"
+    produced_by = recording.metadata.extra.get("mca") if recording.metadata else None
+    return f"{motion_file}: {produced_by or 'no mca recorded'}"
+
+
+def _conditions(protocol, directory: Path) -> pd.DataFrame:
     rows = []
     for block in protocol.blocks:
         for name in block.conditions:
             condition = protocol.condition(name)
             rows.append({"block": block.name, "condition": name, "code": condition.code,
                          "mca": condition.mca, "loop": block.loop, "manoeuvre": block.manoeuvre,
-                         "ratings": "+".join(block.ratings)})
+                         "ratings": "+".join(block.ratings),
+                         "motion": _motion_source(directory, condition.motion_file)})
     return pd.DataFrame(rows)
 
 
@@ -426,7 +447,7 @@ def load_study(
                            for b, s in zip(spr["block"], spr["section"], strict=True)]
     return StudyData(
         directory=directory, study_id=protocol.study_id, title=protocol.title,
-        protocol=protocol, selection=selection, conditions=_conditions(protocol),
+        protocol=protocol, selection=selection, conditions=_conditions(protocol, directory),
         participants=pd.DataFrame(rows.people), trials=trials,
         cr=_frame(parts["cr"], _CR_COLUMNS), omi=_frame(parts["omi"], _OMI_COLUMNS),
         omi_stats=_frame(parts["omi_stats"], (*_OMI_COLUMNS[:6], "section", "n")),

@@ -166,10 +166,10 @@ def scan_mcap(data: bytes, verify_crc: bool = True) -> Scan:
         The bytes do not start with the MCAP magic (not an MCAP file).
     """
     if len(data) < len(MAGIC) or data[: len(MAGIC)] != MAGIC:
-        what = "empty" if not data else f"does not start with the MCAP magic ({data[:8]!r})"
+        what = "is empty" if not data else f"does not start with the MCAP magic ({data[:8]!r})"
         if data and MAGIC.startswith(data):
             what = f"truncated inside the MCAP magic after {len(data)} bytes"
-        raise RecordingFormatError(f"not an MCAP recording: file is {what}")
+        raise RecordingFormatError(f"not an MCAP recording: the file {what}")
     scan = Scan()
     view = memoryview(data)
     chunks: list[_Chunk] = []
