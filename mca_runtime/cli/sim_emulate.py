@@ -72,6 +72,14 @@ def register(commands) -> None:
         help="real-time mode: report a fault after this many 10 ms cycles without a command "
         "(default: 10)",
     )
+    parser.add_argument(
+        "--lockstep-timeout",
+        type=float,
+        default=2.0,
+        metavar="SECONDS",
+        help="lockstep mode: report a fault when the command answering a sample has not come "
+        "after this long (default: 2)",
+    )
     parser.set_defaults(func=_emulate)
 
 
@@ -91,6 +99,7 @@ def _emulate(args: argparse.Namespace) -> int:
         lockstep=args.lockstep,
         speed=args.speed,
         command_timeout_cycles=args.command_timeout,
+        lockstep_timeout_s=args.lockstep_timeout,
     )
     simulator = load_simulator(args.sim)
     manoeuvre = load_manoeuvre(args.manoeuvre)

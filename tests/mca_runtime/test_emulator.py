@@ -330,7 +330,8 @@ def test_cli_emulates_until_interrupted_and_prints_the_summary(tmp_path):
     drive = export_csv(short_drive(200), tmp_path / "wiggle.csv")
     process = subprocess.Popen(
         [sys.executable, "-c", "import sys, cuelab.cli; sys.exit(cuelab.cli.main())",
-         "sim", "emulate", "--port", "0", "--lockstep", "--manoeuvre", str(drive)],
+         "sim", "emulate", "--port", "0", "--lockstep", "--manoeuvre", str(drive),
+         "--lockstep-timeout", str(GENEROUS_S)],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
     )  # fmt: skip
     try:
@@ -367,6 +368,14 @@ def test_cli_refuses_speed_with_lockstep_in_one_line(capsys):
     assert main(["sim", "emulate", "--lockstep", "--speed", "3"]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "speed: applies to real-time mode only" in err
+
+
+def test_cli_refuses_a_lockstep_timeout_that_is_not_positive_in_one_line(capsys):
+    from cuelab.cli import main
+
+    assert main(["sim", "emulate", "--lockstep", "--lockstep-timeout", "0"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "lockstep_timeout_s: expected a positive number, got 0" in err
 
 
 def test_an_unopened_emulator_says_so_and_closing_is_idempotent():
