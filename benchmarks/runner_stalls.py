@@ -1,0 +1,138 @@
+"""Where the paced MPC runner's rare deadline misses come from (issue 4 diagnosis).
+
+Runs the first ``--ticks`` cycles of thesis-urban through the 100 Hz runner in real time
+(MCA_MPC, defaults) in one of three variants and prints how many steps took over 5 ms and
+over 9.5 ms, the misses, and for ``timed`` the worker's wake-up (submit → job start) and
+job times:
+
+* ``built``  — the runner as shipped: the step's job runs in the worker thread;
+* ``timed``  — the same, with the job's start and end time-stamped in the worker;
+* ``inline`` — the job runs in the loop thread (an executor that runs it on submit), so a
+  late step cannot be replaced by the fallback: only the step times are meaningful.
+
+The load average and the steal time (``/proc/stat``) over the run are printed because the
+machine is shared and virtual. Run each variant several times: the stalls come in bursts.
+
+Usage::
+
+    .venv/bin/python benchmarks/runner_stalls.py [--variant built|timed|inline] [--ticks 9000]
+        [--mlock]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+from concurrent.futures import Future, ThreadPoolExecutor
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+import mca_runtime.runner as runner
+from mca_runtime.manoeuvres import load_manoeuvre
+from mca_runtime.mca import make_mca
+from mca_runtime.simulator import load_simulator
+
+
+class InlineExecutor:
+    """Runs each job on submit, in the caller's (the loop's) thread."""
+
+    def __init__(self, *args, **kwargs) -> None:
+        pass
+
+    def submit(self, job) -> Future:
+        future: Future = Future()
+        future.set_result(job())
+        return future
+
+    def shutdown(self, wait: bool = True) -> None:
+        pass
+
+
+class TimedExecutor(ThreadPoolExecutor):
+    """The worker thread as shipped, with submit / start / end times of every job."""
+
+    def __init__(self, *args, **kwargs) -> None:
+        super().__init__(*args, **kwargs)
+        self.times: list[list[float]] = []
+
+    def submit(self, job) -> Future:
+        stamps = [time.perf_counter()]
+        self.times.append(stamps)
+
+        def timed():
+            stamps.append(time.perf_counter())
+            try:
+                return job()
+            finally:
+                stamps.append(time.perf_counter())
+
+        return super().submit(timed)
+
+
+def _lock_memory() -> None:
+    import ctypes
+
+    libc = ctypes.CDLL(None, use_errno=True)
+    if libc.mlockall(1 | 2) != 0:  # MCL_CURRENT | MCL_FUTURE
+        raise OSError(ctypes.get_errno(), "mlockall failed (needs root or CAP_IPC_LOCK)")
+
+
+def _major_faults() -> int:
+    import resource
+
+    return resource.getrusage(resource.RUSAGE_SELF).ru_majflt
+
+
+def _steal_jiffies() -> int:
+    with open("/proc/stat") as stream:
+        return int(stream.readline().split()[8])
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--variant", choices=("built", "timed", "inline"), default="built")
+    parser.add_argument("--ticks", type=int, default=9000)
+    parser.add_argument("--mlock", action="store_true",
+                        help="lock every mapped page in memory first (mlockall), so that no page "
+                             "of the process can be evicted and fault back in during the run")
+    args = parser.parse_args()
+    if args.mlock:
+        _lock_memory()
+    executors: list[TimedExecutor] = []
+    if args.variant == "inline":
+        runner.ThreadPoolExecutor = InlineExecutor
+    elif args.variant == "timed":
+        def make(*a, **k):
+            executors.append(TimedExecutor(*a, **k))
+            return executors[-1]
+        runner.ThreadPoolExecutor = make
+    definition, vehicle = load_simulator("dim"), load_manoeuvre("thesis-urban")
+    mca = make_mca("mpc", definition, {}, vehicle)
+    load, steal, faults = os.getloadavg()[0], _steal_jiffies(), _major_faults()
+    report = runner.run(mca, runner.ManoeuvreSource(vehicle),
+                        config=runner.RunnerConfig(realtime=True), max_ticks=args.ticks)
+    steal, faults = _steal_jiffies() - steal, _major_faults() - faults
+    step_ms = np.array([r.step_ms for r in report.records if r.step_ms is not None])
+    misses = sum(r.missed for r in report.records)
+    print(f"variant {args.variant}, {len(report.records)} cycles, load average {load:.2f}, "
+          f"steal {steal} jiffies and {faults} major page faults during the run"
+          + (", memory locked" if args.mlock else ""))
+    print(f"step ms: p50 {np.median(step_ms):.2f}, p99 {np.percentile(step_ms, 99):.2f}, "
+          f"max {step_ms.max():.2f}; over 5 ms: {(step_ms > 5).sum()}, over 9.5 ms: "
+          f"{(step_ms > 9.5).sum()}; misses (fallback sent): {misses}")
+    for executor in executors:
+        done = [s for s in executor.times if len(s) == 3]
+        wake = 1e3 * np.array([s[1] - s[0] for s in done])
+        job = 1e3 * np.array([s[2] - s[1] for s in done])
+        print(f"worker wake-up ms: p50 {np.median(wake):.3f}, p99 {np.percentile(wake, 99):.3f}, "
+              f"max {wake.max():.2f}; job ms: p50 {np.median(job):.3f}, "
+              f"p99 {np.percentile(job, 99):.3f}, max {job.max():.2f}")
+
+
+if __name__ == "__main__":
+    main()
