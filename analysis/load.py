@@ -167,8 +167,7 @@ def _motion_source(directory: Path, motion_file: str | None) -> str:
     from ratings.reader import read_recording
 
     try:
-        recording = read_recording(directory / motion_file, topics=("/trial/events",),
-                                   warn=False)
+        recording = read_recording(directory / motion_file, topics=(), warn=False)  # metadata
     except (OSError, RatingsError) as error:
         return f"{motion_file} (unreadable: {error})"
     produced_by = recording.metadata.extra.get("mca") if recording.metadata else None
