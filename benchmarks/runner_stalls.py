@@ -1,22 +1,28 @@
 """Where the paced MPC runner's rare deadline misses come from (issue 4 diagnosis).
 
 Runs the first ``--ticks`` cycles of thesis-urban through the 100 Hz runner in real time
-(MCA_MPC, defaults) in one of three variants and prints how many steps took over 5 ms and
+(MCA_MPC, defaults) in one of four variants and prints how many steps took over 5 ms and
 over 9.5 ms, the misses, and for ``timed`` the worker's wake-up (submit → job start) and
 job times:
 
 * ``built``  — the runner as shipped: the step's job runs in the worker thread;
 * ``timed``  — the same, with the job's start and end time-stamped in the worker;
 * ``inline`` — the job runs in the loop thread (an executor that runs it on submit), so a
-  late step cannot be replaced by the fallback: only the step times are meaningful.
+  late step cannot be replaced by the fallback: only the step times are meaningful;
+* ``sleep``  — no MCA at all: a bare loop that sleeps to the next 10 ms tick and measures
+  how late it woke (the floor any paced loop on this machine has); ``--busy-ms`` burns that
+  much CPU per cycle first, as a step would.
 
 The load average and the steal time (``/proc/stat``) over the run are printed because the
 machine is shared and virtual. Run each variant several times: the stalls come in bursts.
+``--cpu-latency-us N`` holds a PM QoS CPU wake-up latency request during the run
+(:mod:`mca_runtime.cpu_wakeup`; 0 = idle CPUs poll instead of halting); comparing runs with
+and without it shows how much of the lateness is the wake-up of halted virtual CPUs.
 
 Usage::
 
-    .venv/bin/python benchmarks/runner_stalls.py [--variant built|timed|inline] [--ticks 9000]
-        [--mlock]
+    .venv/bin/python benchmarks/runner_stalls.py [--variant built|timed|inline|sleep]
+        [--ticks 9000] [--mlock] [--busy-ms 1.0] [--cpu-latency-us 0]
 """
 
 from __future__ import annotations
@@ -33,6 +39,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import mca_runtime.runner as runner
+from mca_runtime.cpu_wakeup import cpu_wakeup_latency
 from mca_runtime.manoeuvres import load_manoeuvre
 from mca_runtime.mca import make_mca
 from mca_runtime.simulator import load_simulator
@@ -93,16 +100,58 @@ def _steal_jiffies() -> int:
         return int(stream.readline().split()[8])
 
 
+def sleep_loop(ticks: int, busy_ms: float) -> np.ndarray:
+    """Lateness of each wake-up of a bare loop sleeping to 10 ms ticks [ms]."""
+    period = runner.SAMPLE_TIME
+    origin = time.perf_counter()
+    late = np.empty(ticks)
+    for tick in range(ticks):
+        start = time.perf_counter()
+        while time.perf_counter() - start < 1e-3 * busy_ms:
+            pass
+        due = origin + (tick + 1) * period
+        time.sleep(max(due - time.perf_counter(), 0.0))
+        late[tick] = 1e3 * (time.perf_counter() - due)
+    return late
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--variant", choices=("built", "timed", "inline"), default="built")
+    parser.add_argument("--variant", choices=("built", "timed", "inline", "sleep"),
+                        default="built")
     parser.add_argument("--ticks", type=int, default=9000)
     parser.add_argument("--mlock", action="store_true",
                         help="lock every mapped page in memory first (mlockall), so that no page "
                              "of the process can be evicted and fault back in during the run")
+    parser.add_argument("--busy-ms", type=float, default=1.0,
+                        help="sleep variant: CPU time burnt per cycle before sleeping [ms]")
+    parser.add_argument("--cpu-latency-us", type=int, metavar="N",
+                        help="hold a CPU wake-up latency request of N µs during the run")
     args = parser.parse_args()
     if args.mlock:
         _lock_memory()
+    with cpu_wakeup_latency(args.cpu_latency_us):
+        if args.variant == "sleep":
+            measure_sleep(args)
+        else:
+            measure_runner(args)
+    print("CPU wake-up latency request: "
+          + ("none" if args.cpu_latency_us is None else f"{args.cpu_latency_us} µs"))
+
+
+def measure_sleep(args: argparse.Namespace) -> None:
+    load, steal = os.getloadavg()[0], _steal_jiffies()
+    late = sleep_loop(args.ticks, args.busy_ms)
+    steal = _steal_jiffies() - steal
+    print(f"variant sleep ({args.busy_ms} ms busy per cycle), {args.ticks} cycles, load average "
+          f"{load:.2f}, steal {steal} jiffies during the run")
+    print(f"wake-up lateness ms: p50 {np.median(late):.3f}, p99 {np.percentile(late, 99):.3f}, "
+          f"max {late.max():.2f}; over 0.5 ms: {(late > 0.5).sum()}, over 5 ms: "
+          f"{(late > 5).sum()}, over {9.5 - args.busy_ms:.1f} ms (a step of --busy-ms would "
+          f"miss): {(late > 9.5 - args.busy_ms).sum()}")
+
+
+def measure_runner(args: argparse.Namespace) -> None:
     executors: list[TimedExecutor] = []
     if args.variant == "inline":
         runner.ThreadPoolExecutor = InlineExecutor

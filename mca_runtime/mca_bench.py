@@ -8,7 +8,10 @@ leaves out preemption) split into model update / QP build / solve (for MCAs that
 them), deadline
 misses, solver status counts, the OMI rms per cue channel (vehicle reference minus the cues of
 the full kinematics, eq. 2.10/2.17) and the peak usage of every DoF and actuator limit checked
-with the nonlinear inverse kinematics.
+with the nonlinear inverse kinematics. ``machine`` states the CPUs, the load average and the
+time the hypervisor gave to others while the run waited for its virtual CPUs (``steal_s``,
+from ``/proc/stat``; None where the system does not report it): a paced run's misses are
+only meaningful next to it.
 """
 
 from __future__ import annotations
@@ -42,6 +45,16 @@ def omi_rms(vehicle: VehicleMotion, definition: SimulatorDefinition,
     return dict(zip(CUE_CHANNELS, np.sqrt(np.mean(error**2, axis=0)).tolist(), strict=True))
 
 
+def _steal_s() -> float | None:
+    """CPU time stolen by the hypervisor since boot, all CPUs [s] (``/proc/stat``)."""
+    try:
+        with open("/proc/stat") as stream:
+            fields = stream.readline().split()
+        return int(fields[8]) / os.sysconf("SC_CLK_TCK")
+    except (OSError, IndexError, ValueError):
+        return None
+
+
 def _percentiles(values: list[float]) -> dict[str, float] | None:
     if not values:
         return None
@@ -62,6 +75,7 @@ def bench_mca(
     realtime: bool = False,
     progress: Callable[[Iterator[int]], Iterator[int]] | None = None,
     priority: int | None = None,
+    cpu_latency_us: int | None = None,
 ) -> dict[str, object]:
     """Run ``vehicle`` through MCA ``kind`` and summarise timing, OMI and limit usage.
 
@@ -80,6 +94,9 @@ def bench_mca(
         Wraps the tick iterator (a progress bar).
     priority : int, optional
         SCHED_FIFO priority of the loop (:class:`~mca_runtime.runner.RunnerConfig`).
+    cpu_latency_us : int, optional
+        CPU wake-up latency request held during a real-time run [µs]
+        (:class:`~mca_runtime.runner.RunnerConfig`).
 
     Returns
     -------
@@ -88,9 +105,11 @@ def bench_mca(
     """
     params = dict(params or {})
     mca = make_mca(kind, definition, params, vehicle)
-    config = RunnerConfig(realtime=realtime, priority=priority)
+    config = RunnerConfig(realtime=realtime, priority=priority, cpu_latency_us=cpu_latency_us)
+    steal_before = _steal_s()
     report = run(mca, ManoeuvreSource(vehicle), config=config, max_ticks=vehicle.n,
                  progress=progress)
+    steal_after = _steal_s()
     steps = report.steps
     diagnostics = [s.diagnostics for s in steps]
     motion = SimMotion.from_commands([s.command for s in steps])
@@ -118,6 +137,7 @@ def bench_mca(
         },
         "mode": "realtime" if realtime else "fast",
         "priority": "normal" if priority is None else f"SCHED_FIFO {priority}",
+        "cpu_latency_us": cpu_latency_us if realtime else None,
         "steps": len(steps),
         **timings,
         "deadline_ms": 1e3 * config.deadline,
@@ -139,5 +159,9 @@ def bench_mca(
                                            strict=True)),
             "highest": dict(worst),
         },
-        "machine": {"cpus": os.cpu_count(), "load_average_1min": os.getloadavg()[0]},
+        "machine": {
+            "cpus": os.cpu_count(), "load_average_1min": os.getloadavg()[0],
+            "steal_s": None if steal_before is None or steal_after is None
+            else round(steal_after - steal_before, 2),
+        },
     }

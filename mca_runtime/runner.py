@@ -43,6 +43,7 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
+from mca_runtime.cpu_wakeup import cpu_wakeup_latency
 from mca_runtime.exceptions import McaConfigError
 from mca_runtime.gc_pause import paused_gc
 from mca_runtime.mca import McaEvent, McaStep, StreamingMca
@@ -198,6 +199,11 @@ class RunnerConfig:
         ``SCHED_FIFO`` with this priority (1-99), as a simulator host would; ``None``: the
         normal policy. Needs the privilege to do so; on a shared machine other processes
         then cannot preempt the loop.
+    cpu_latency_us : int or None
+        Hold a CPU wake-up latency request of this many µs during a real-time run
+        (:func:`~mca_runtime.cpu_wakeup.cpu_wakeup_latency`; 0: idle CPUs poll instead of
+        halting, so that a sleeping loop wakes on time, also in a virtual machine); ``None``:
+        no request. Needs write access to ``/dev/cpu_dma_latency``.
     """
 
     period: float = SAMPLE_TIME
@@ -205,6 +211,7 @@ class RunnerConfig:
     realtime: bool = True
     switch_interval: float = 0.0005
     priority: int | None = None
+    cpu_latency_us: int | None = None
 
     def __post_init__(self) -> None:
         if not (self.period > 0 and 0 < self.deadline <= self.period):
@@ -214,6 +221,10 @@ class RunnerConfig:
             )
         if self.priority is not None and not 1 <= self.priority <= 99:
             raise McaConfigError(f"runner: priority must be 1-99, got {self.priority!r}")
+        if self.cpu_latency_us is not None and self.cpu_latency_us < 0:
+            raise McaConfigError(
+                f"runner: cpu_latency_us must be >= 0 µs, got {self.cpu_latency_us!r}"
+            )
 
 
 @dataclass(frozen=True)
@@ -320,7 +331,8 @@ def run(
         sys.setswitchinterval(config.switch_interval)
         executor = ThreadPoolExecutor(max_workers=1, thread_name_prefix="mca-job")
         try:
-            _run_realtime(planner, source, sink, config, ticks, report, clock, executor)
+            with cpu_wakeup_latency(config.cpu_latency_us):
+                _run_realtime(planner, source, sink, config, ticks, report, clock, executor)
         finally:
             executor.shutdown(wait=True)
             sys.setswitchinterval(previous)

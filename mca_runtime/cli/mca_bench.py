@@ -45,6 +45,11 @@ def register(commands) -> None:
     parser.add_argument("--rt-priority", type=int, metavar="N",
                         help="run the loop under SCHED_FIFO priority N (1-99), as on a "
                              "simulator host (needs root or CAP_SYS_NICE)")
+    parser.add_argument("--cpu-latency-us", type=int, metavar="N",
+                        help="with --realtime: hold a CPU wake-up latency request of N µs "
+                             "(/dev/cpu_dma_latency) during the run; 0 keeps idle CPUs "
+                             "polling instead of halting, so that the paced loop wakes on time "
+                             "(also in a virtual machine); needs root")
     parser.add_argument("--json", action="store_true", help="print the result as JSON")
     parser.set_defaults(func=_bench)
 
@@ -83,8 +88,12 @@ def _bench(args: argparse.Namespace) -> int:
         return tqdm(ticks, total=vehicle.n, desc=f"mca bench {args.mca}", unit="step",
                     file=sys.stderr, mininterval=0.5)
 
+    if args.cpu_latency_us is not None and not args.realtime:
+        from mca_runtime.exceptions import McaConfigError
+
+        raise McaConfigError("--cpu-latency-us: only with --realtime (a paced run sleeps)")
     result = bench_mca(definition, vehicle, args.mca, params, args.realtime, progress,
-                       args.rt_priority)
+                       args.rt_priority, args.cpu_latency_us)
     if args.json:
         print(json.dumps(result, indent=2))
         return 0
@@ -95,7 +104,9 @@ def _bench(args: argparse.Namespace) -> int:
 
 def _lines(result: dict) -> list[str]:
     lines = [f"{result['mca']} on {result['manoeuvre']} ({result['simulator']}), "
-             f"{result['steps']} steps, {result['mode']} mode, {result['priority']} priority"]
+             f"{result['steps']} steps, {result['mode']} mode, {result['priority']} priority"
+             + (f", CPU wake-up latency {result['cpu_latency_us']} µs"
+                if result["cpu_latency_us"] is not None else "")]
     if result["qp"]:
         qp = result["qp"]
         lines.append(f"QP: horizons {qp['horizons']}, {qp['variables']} variables, "
@@ -116,4 +127,8 @@ def _lines(result: dict) -> list[str]:
                  f"usage {limits['max_dof_usage']}, actuator usage {limits['max_actuator_usage']}")
     if limits["first_violation"]:
         lines.append(f"first violation: {limits['first_violation']}")
+    machine = result["machine"]
+    lines.append(f"machine: {machine['cpus']} CPUs, load average {machine['load_average_1min']:.2f}"
+                 + ("" if machine["steal_s"] is None
+                    else f", {machine['steal_s']:.2f} s stolen by the hypervisor during the run"))
     return lines
