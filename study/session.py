@@ -25,6 +25,7 @@ and condition (:func:`study.motion_prep.prepare_motion`) before the first drive.
 
 from __future__ import annotations
 
+import os
 import sys
 import time
 from collections.abc import Callable, Sequence
@@ -35,6 +36,7 @@ from typing import Any, TextIO
 from mca_runtime.bridge import Bridge
 from mca_runtime.bridge_config import BridgeConfig
 from mca_runtime.bridge_protocol import DEFAULT_PORT
+from mca_runtime.cpu_wakeup import QOS_DEVICE
 from mca_runtime.emulator import Emulator
 from mca_runtime.emulator_config import EmulatorConfig
 from mca_runtime.exceptions import BridgeError, BridgeTimeout, McaRuntimeError
@@ -95,6 +97,11 @@ class SessionOptions:
     """Real-time sessions: wall time between two live status lines [s]."""
     lockstep_timeout_s: float = 2.0
     """Lockstep: longest wait for the simulator's next vehicle state [s]."""
+    cpu_latency_us: int | None = None
+    """Real-time sessions: hold a CPU wake-up latency request of this many µs during every
+    drive (:mod:`mca_runtime.cpu_wakeup`; 0: idle CPUs poll instead of halting, so that the
+    100 Hz loop wakes on time); None: no request. Needs write access to
+    ``/dev/cpu_dma_latency`` (root)."""
     emulator_process: bool = False
     """Serve the session's own emulator from a child process (the other CPU core) instead of
     a thread of this one."""
@@ -111,11 +118,24 @@ class SessionOptions:
             port = getattr(self, name)
             if port is not None and not (isinstance(port, int) and 0 < port < 65536):
                 problems.append(f"{name}: expected a UDP port 1-65535, found {port!r}")
+        if self.cpu_latency_us is not None:
+            problems.extend(_latency_problems(self.cpu_latency_us, self.fast))
         if self.synthetic and self.knob_port is not None:
             problems.append("knob_port: a synthetic participant turns a synthetic knob, "
                             f"found knob_port {self.knob_port}")
         if problems:
             raise SessionError("session options: " + "; ".join(problems))
+
+
+def _latency_problems(limit_us: int, fast: bool) -> list[str]:
+    if fast:
+        return [f"cpu_latency_us: a fast session never waits for the clock, found {limit_us}"]
+    if not (isinstance(limit_us, int) and limit_us >= 0):
+        return [f"cpu_latency_us: expected an integer >= 0 µs, found {limit_us!r}"]
+    if not os.access(QOS_DEVICE, os.W_OK):
+        return [f"cpu_latency_us: cannot write {QOS_DEVICE} (a Linux PM QoS file; needs root "
+                "or write access for the lab user)"]
+    return []
 
 
 @dataclass(frozen=True)
@@ -406,7 +426,8 @@ class Session:
             knob_source=knob, rater=rater,
             prepared=None if mca is not None else self._motion(trial.condition,
                                                                 trial.manoeuvre),
-            mca=mca, progress=_bar if o.progress and o.fast else None)
+            mca=mca, progress=_bar if o.progress and o.fast else None,
+            cpu_latency_us=o.cpu_latency_us)
         return run_trial(ctx)
 
     def _dropout_time(self, trial: TrialRecord, vehicle: VehicleMotion) -> float | None:

@@ -48,6 +48,7 @@ import numpy as np
 from mca_runtime.actuators import actuator_sample
 from mca_runtime.bridge import Bridge
 from mca_runtime.bridge_config import ReceivedVehicle
+from mca_runtime.cpu_wakeup import cpu_wakeup_latency
 from mca_runtime.exceptions import BridgeError, BridgeTimeout
 from mca_runtime.kinematics import cues_sample
 from mca_runtime.mca import StreamingMca
@@ -105,6 +106,9 @@ class TrialContext:
         Closed loop: the live MCA.
     progress : callable or None
         ``progress(total, desc)`` returns an object with ``update(n)`` and ``close()`` (tqdm).
+    cpu_latency_us : int or None
+        CPU wake-up latency request held during the drive [µs]
+        (:func:`mca_runtime.cpu_wakeup.cpu_wakeup_latency`); None: none.
     """
 
     study: Study
@@ -123,6 +127,7 @@ class TrialContext:
     prepared: PreparedMotion | None = None
     mca: StreamingMca | None = None
     progress: Callable[[int, str], Any] | None = None
+    cpu_latency_us: int | None = None
 
 
 @dataclass(frozen=True)
@@ -259,6 +264,8 @@ def _metadata(ctx: TrialContext) -> TrialMetadata:
              "loop": trial.loop, "manoeuvre": trial.manoeuvre,
              "mca": ctx.study.protocol.condition(trial.condition).mca,
              "link": "udp lockstep" if ctx.fast else "udp real time"}
+    if ctx.cpu_latency_us is not None:
+        extra["cpu_latency_us"] = str(ctx.cpu_latency_us)
     if ctx.prepared is not None:
         extra |= {"motion_file": str(ctx.prepared.source.relative_to(ctx.study.directory)
                                      if ctx.prepared.source.is_relative_to(ctx.study.directory)
@@ -292,7 +299,7 @@ def run_trial(ctx: TrialContext) -> TrialOutcome:
     ctx.console.trial_header(ctx.position, ctx.total, trial.code, kind=trial.kind,
                              attempt=trial.attempt, loop=trial.loop, ratings=trial.ratings,
                              duration_s=ctx.vehicle.duration)
-    with recorder:
+    with recorder, cpu_wakeup_latency(ctx.cpu_latency_us):
         drive = Drive(ctx, recorder)
         outcome = _drive(ctx, drive)
     return TrialOutcome(outcome.aborted, outcome.reason, outcome.detail, path,

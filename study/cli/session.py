@@ -58,6 +58,12 @@ def _arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--knob-port", type=int, default=None, metavar="PORT",
                         help="UDP port of the CR knob (docs/knob-udp.md; default: the value "
                              "the driving simulation forwards)")
+    parser.add_argument("--cpu-latency-us", type=int, default=None, metavar="N",
+                        help="real time: hold a CPU wake-up latency request of N µs "
+                             "(/dev/cpu_dma_latency) during every drive; 0 keeps idle CPUs "
+                             "polling instead of halting, so that the 100 Hz loop wakes on time "
+                             "(fewer deadline misses, most of all in a virtual machine); needs "
+                             "root")
     parser.add_argument("--leader", default="", metavar="NAME",
                         help="who types the ratings (stored as leader:NAME)")
 
@@ -81,6 +87,6 @@ def _run(args: argparse.Namespace) -> int:
 
     options = SessionOptions(synthetic=args.synthetic, fast=args.fast, simulator=args.sim,
                              sim_port=args.sim_port, knob_port=args.knob_port,
-                             leader=args.leader)
+                             leader=args.leader, cpu_latency_us=args.cpu_latency_us)
     result = run_session(args.dir, args.id, options, resume=args.resume)
     return 0 if result.stopped in ("completed", "dropped_out") else EXIT_STOPPED

@@ -168,6 +168,10 @@ def test_run_refuses_a_begun_session_and_the_wrong_participant_kind(tmp_path):
         Session(study, "R01", FAST)
     with pytest.raises(SessionError, match="fast: only synthetic sessions"):
         SessionOptions(fast=True)
+    with pytest.raises(SessionError, match="cpu_latency_us: a fast session never waits"):
+        SessionOptions(synthetic=True, fast=True, cpu_latency_us=0)
+    with pytest.raises(SessionError, match="cpu_latency_us: expected an integer >= 0"):
+        SessionOptions(cpu_latency_us=-1)
     study.close()
 
 

@@ -2,8 +2,11 @@
 
 from __future__ import annotations
 
+import os
+
 import pytest
 
+from mca_runtime.cpu_wakeup import QOS_DEVICE
 from mca_runtime.emulator import Emulator
 from mca_runtime.emulator_config import EmulatorConfig
 from mca_runtime.simulator import load_simulator
@@ -156,8 +159,9 @@ def test_a_simulator_lost_mid_trial_is_a_technical_failure_resumed_later(tmp_pat
 def test_a_real_time_session_paces_the_drive_and_takes_spr_while_driving(tmp_path):
     study = create_study(tmp_path, REALTIME)
     enrol_synthetic(study, "P01")
+    latency = 0 if os.access(QOS_DEVICE, os.W_OK) else None  # the request needs root
     options = SessionOptions(synthetic=True, progress=False, load_manoeuvre=short_manoeuvre,
-                             live_interval_s=0.5)
+                             live_interval_s=0.5, cpu_latency_us=latency)
     output = quiet()
     with Session(study, "P01", options, output=output) as session:
         result = session.run()
@@ -166,6 +170,7 @@ def test_a_real_time_session_paces_the_drive_and_takes_spr_while_driving(tmp_pat
     assert result.wall_s > 2 * short_manoeuvre("dresden-2014").duration   # the wall clock
     closed = read_recording(study.directory / drive.file)
     assert closed.metadata.extra["link"] == "udp real time"
+    assert closed.metadata.extra.get("cpu_latency_us") == (None if latency is None else "0")
     assert sorted(closed["/rating/section"]["section"]) == [1, 2]
     # Under load the paced loop answers fewer vehicle states (older ones are superseded, or a
     # tick finds no new one), so the count is not fixed; what must hold is that every command
