@@ -11,7 +11,11 @@ job times:
   late step cannot be replaced by the fallback: only the step times are meaningful;
 * ``sleep``  — no MCA at all: a bare loop that sleeps to the next 10 ms tick and measures
   how late it woke (the floor any paced loop on this machine has); ``--busy-ms`` burns that
-  much CPU per cycle first, as a step would.
+  much CPU per cycle first, as a step would;
+* ``spin``   — no MCA and no sleeping: for ``--ticks`` × 10 ms the loop only reads the clock
+  and counts the gaps between two reads (the floor of any back-to-back computation: a gap
+  over 10 ms would make any step that contains it miss), with the thread's CPU time over
+  each gap (if the guest charges the gap to the thread, it cannot see that it was stopped).
 
 The load average and the steal time (``/proc/stat``) over the run are printed because the
 machine is shared and virtual. Run each variant several times: the stalls come in bursts.
@@ -21,7 +25,7 @@ and without it shows how much of the lateness is the wake-up of halted virtual C
 
 Usage::
 
-    .venv/bin/python benchmarks/runner_stalls.py [--variant built|timed|inline|sleep]
+    .venv/bin/python benchmarks/runner_stalls.py [--variant built|timed|inline|sleep|spin]
         [--ticks 9000] [--mlock] [--busy-ms 1.0] [--cpu-latency-us 0]
 """
 
@@ -117,7 +121,7 @@ def sleep_loop(ticks: int, busy_ms: float) -> np.ndarray:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--variant", choices=("built", "timed", "inline", "sleep"),
+    parser.add_argument("--variant", choices=("built", "timed", "inline", "sleep", "spin"),
                         default="built")
     parser.add_argument("--ticks", type=int, default=9000)
     parser.add_argument("--mlock", action="store_true",
@@ -133,6 +137,8 @@ def main() -> None:
     with cpu_wakeup_latency(args.cpu_latency_us):
         if args.variant == "sleep":
             measure_sleep(args)
+        elif args.variant == "spin":
+            measure_spin(args)
         else:
             measure_runner(args)
     print("CPU wake-up latency request: "
@@ -149,6 +155,35 @@ def measure_sleep(args: argparse.Namespace) -> None:
           f"max {late.max():.2f}; over 0.5 ms: {(late > 0.5).sum()}, over 5 ms: "
           f"{(late > 5).sum()}, over {9.5 - args.busy_ms:.1f} ms (a step of --busy-ms would "
           f"miss): {(late > 9.5 - args.busy_ms).sum()}")
+
+
+def measure_spin(args: argparse.Namespace) -> None:
+    load, steal = os.getloadavg()[0], _steal_jiffies()
+    gaps = spin_gaps(args.ticks * runner.SAMPLE_TIME)
+    steal = _steal_jiffies() - steal
+    wall = np.array([g[0] for g in gaps])
+    cpu = np.array([g[1] for g in gaps])
+    seconds = args.ticks * runner.SAMPLE_TIME
+    print(f"variant spin, {seconds:.0f} s, load average {load:.2f}, steal {steal} jiffies during "
+          "the run")
+    print(f"clock gaps over 1 ms: {(wall > 1).sum()}, over 5 ms: {(wall > 5).sum()}, over "
+          f"10 ms: {(wall > 10).sum()}; longest {wall.max(initial=0):.2f} ms (thread CPU time "
+          f"over it {cpu[wall.argmax()] if wall.size else 0:.2f} ms)")
+
+
+def spin_gaps(seconds: float) -> list[tuple[float, float]]:
+    """(wall, thread CPU) [ms] of every gap over 1 ms between two clock reads while spinning."""
+    gaps = []
+    clock, cpu_clock = time.perf_counter, time.thread_time
+    last, last_cpu = clock(), cpu_clock()
+    end = last + seconds
+    while last < end:
+        now = clock()
+        if now - last > 1e-3:
+            cpu = cpu_clock()
+            gaps.append((1e3 * (now - last), 1e3 * (cpu - last_cpu)))
+        last, last_cpu = now, cpu_clock()
+    return gaps
 
 
 def measure_runner(args: argparse.Namespace) -> None:
