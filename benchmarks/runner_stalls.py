@@ -15,7 +15,10 @@ job times:
 * ``spin``   — no MCA and no sleeping: for ``--ticks`` × 10 ms the loop only reads the clock
   and counts the gaps between two reads (the floor of any back-to-back computation: a gap
   over 10 ms would make any step that contains it miss), with the thread's CPU time over
-  each gap (if the guest charges the gap to the thread, it cannot see that it was stopped).
+  each gap (if the guest charges the gap to the thread, it cannot see that it was stopped);
+* ``spin-pair`` — a spinner pinned to each of the two CPUs at once, and how many of each
+  one's gaps over 10 ms overlap a gap of the other (if the CPUs stopped independently, a
+  watchdog process on the other CPU could send the fallback in time).
 
 The load average and the steal time (``/proc/stat``) over the run are printed because the
 machine is shared and virtual. Run each variant several times: the stalls come in bursts.
@@ -25,7 +28,7 @@ and without it shows how much of the lateness is the wake-up of halted virtual C
 
 Usage::
 
-    .venv/bin/python benchmarks/runner_stalls.py [--variant built|timed|inline|sleep|spin]
+    .venv/bin/python benchmarks/runner_stalls.py [--variant built|timed|inline|sleep|spin|spin-pair]
         [--ticks 9000] [--mlock] [--busy-ms 1.0] [--cpu-latency-us 0]
 """
 
@@ -121,7 +124,8 @@ def sleep_loop(ticks: int, busy_ms: float) -> np.ndarray:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--variant", choices=("built", "timed", "inline", "sleep", "spin"),
+    parser.add_argument("--variant", choices=("built", "timed", "inline", "sleep", "spin",
+                                                  "spin-pair"),
                         default="built")
     parser.add_argument("--ticks", type=int, default=9000)
     parser.add_argument("--mlock", action="store_true",
@@ -139,6 +143,8 @@ def main() -> None:
             measure_sleep(args)
         elif args.variant == "spin":
             measure_spin(args)
+        elif args.variant == "spin-pair":
+            measure_spin_pair(args)
         else:
             measure_runner(args)
     print("CPU wake-up latency request: "
@@ -161,8 +167,8 @@ def measure_spin(args: argparse.Namespace) -> None:
     load, steal = os.getloadavg()[0], _steal_jiffies()
     gaps = spin_gaps(args.ticks * runner.SAMPLE_TIME)
     steal = _steal_jiffies() - steal
-    wall = np.array([g[0] for g in gaps])
-    cpu = np.array([g[1] for g in gaps])
+    wall = 1e3 * (gaps[:, 1] - gaps[:, 0])
+    cpu = gaps[:, 2]
     seconds = args.ticks * runner.SAMPLE_TIME
     print(f"variant spin, {seconds:.0f} s, load average {load:.2f}, steal {steal} jiffies during "
           "the run")
@@ -171,8 +177,38 @@ def measure_spin(args: argparse.Namespace) -> None:
           f"over it {cpu[wall.argmax()] if wall.size else 0:.2f} ms)")
 
 
-def spin_gaps(seconds: float) -> list[tuple[float, float]]:
-    """(wall, thread CPU) [ms] of every gap over 1 ms between two clock reads while spinning."""
+def measure_spin_pair(args: argparse.Namespace) -> None:
+    """A pinned spinner on each of two CPUs at once: do the CPUs stop together?"""
+    import multiprocessing
+
+    seconds = args.ticks * runner.SAMPLE_TIME
+    steal = _steal_jiffies()
+    with multiprocessing.get_context("fork").Pool(2) as pool:
+        pair = pool.starmap(_pinned_spin_gaps, [(0, seconds), (1, seconds)])
+    steal = _steal_jiffies() - steal
+    print(f"variant spin-pair, {seconds:.0f} s, a spinner pinned to each of CPUs 0 and 1, "
+          f"steal {steal} jiffies during the run")
+    for cpu, (mine, other) in enumerate((pair, pair[::-1])):
+        wall = 1e3 * (mine[:, 1] - mine[:, 0])
+        long = mine[wall > 10]
+        shared = sum(bool(np.any((np.minimum(g[1], other[:, 1]) - np.maximum(g[0], other[:, 0]))
+                                 > 0)) for g in long)
+        print(f"CPU {cpu}: clock gaps over 5 ms: {(wall > 5).sum()}, over 10 ms: {len(long)} "
+              f"({shared} of them while the other CPU was stopped too); longest "
+              f"{wall.max(initial=0):.2f} ms")
+
+
+def _pinned_spin_gaps(cpu: int, seconds: float) -> np.ndarray:
+    os.sched_setaffinity(0, {cpu})
+    return spin_gaps(seconds)
+
+
+def spin_gaps(seconds: float) -> np.ndarray:
+    """Every gap over 1 ms between two clock reads while spinning.
+
+    Rows: start and end (``time.perf_counter``, the same monotonic clock in every process)
+    [s], and the thread's CPU time over the gap [ms].
+    """
     gaps = []
     clock, cpu_clock = time.perf_counter, time.thread_time
     last, last_cpu = clock(), cpu_clock()
@@ -180,10 +216,9 @@ def spin_gaps(seconds: float) -> list[tuple[float, float]]:
     while last < end:
         now = clock()
         if now - last > 1e-3:
-            cpu = cpu_clock()
-            gaps.append((1e3 * (now - last), 1e3 * (cpu - last_cpu)))
+            gaps.append((last, now, 1e3 * (cpu_clock() - last_cpu)))
         last, last_cpu = now, cpu_clock()
-    return gaps
+    return np.array(gaps, dtype=float).reshape(-1, 3)
 
 
 def measure_runner(args: argparse.Namespace) -> None:
