@@ -32,14 +32,30 @@ from contextlib import contextmanager
 
 from mca_runtime.exceptions import McaConfigError
 
-__all__ = ["QOS_DEVICE", "cpu_wakeup_latency"]
+__all__ = ["QOS_DEVICE", "cpu_wakeup_latency", "request_refusal"]
 
 QOS_DEVICE = "/dev/cpu_dma_latency"
 """The kernel's CPU wake-up latency request file (PM QoS, ``pm_qos_interface.rst``)."""
 
 
+def request_refusal(device: str | None = None) -> str | None:
+    """Why a wake-up latency request cannot be made on this system, or None if it can.
+
+    Parameters
+    ----------
+    device : str, optional
+        The PM QoS request file (default :data:`QOS_DEVICE`, looked up at call time).
+    """
+    device = device or QOS_DEVICE
+    if not os.path.exists(device):
+        return f"{device} does not exist (a Linux PM QoS file)"
+    if not os.access(device, os.W_OK):
+        return f"cannot write {device} (needs root or write access for the lab user)"
+    return None
+
+
 @contextmanager
-def cpu_wakeup_latency(limit_us: int | None, device: str = QOS_DEVICE) -> Iterator[None]:
+def cpu_wakeup_latency(limit_us: int | None, device: str | None = None) -> Iterator[None]:
     """Hold a CPU wake-up latency limit of ``limit_us`` µs for the block.
 
     Parameters
@@ -47,8 +63,8 @@ def cpu_wakeup_latency(limit_us: int | None, device: str = QOS_DEVICE) -> Iterat
     limit_us : int or None
         Largest allowed exit latency of CPU idle states [µs]; 0 = poll, never halt. ``None``:
         no request (the block runs unchanged).
-    device : str
-        The PM QoS request file.
+    device : str, optional
+        The PM QoS request file (default :data:`QOS_DEVICE`, looked up at call time).
 
     Raises
     ------
@@ -59,6 +75,7 @@ def cpu_wakeup_latency(limit_us: int | None, device: str = QOS_DEVICE) -> Iterat
     if limit_us is None:
         yield
         return
+    device = device or QOS_DEVICE
     if limit_us < 0:
         raise McaConfigError(f"runner: CPU wake-up latency must be >= 0 µs, got {limit_us!r}")
     try:

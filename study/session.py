@@ -25,7 +25,6 @@ and condition (:func:`study.motion_prep.prepare_motion`) before the first drive.
 
 from __future__ import annotations
 
-import os
 import sys
 import time
 from collections.abc import Callable, Sequence
@@ -36,7 +35,7 @@ from typing import Any, TextIO
 from mca_runtime.bridge import Bridge
 from mca_runtime.bridge_config import BridgeConfig
 from mca_runtime.bridge_protocol import DEFAULT_PORT
-from mca_runtime.cpu_wakeup import QOS_DEVICE
+from mca_runtime.cpu_wakeup import request_refusal
 from mca_runtime.emulator import Emulator
 from mca_runtime.emulator_config import EmulatorConfig
 from mca_runtime.exceptions import BridgeError, BridgeTimeout, McaRuntimeError
@@ -132,10 +131,8 @@ def _latency_problems(limit_us: int, fast: bool) -> list[str]:
         return [f"cpu_latency_us: a fast session never waits for the clock, found {limit_us}"]
     if not (isinstance(limit_us, int) and limit_us >= 0):
         return [f"cpu_latency_us: expected an integer >= 0 µs, found {limit_us!r}"]
-    if not os.access(QOS_DEVICE, os.W_OK):
-        return [f"cpu_latency_us: cannot write {QOS_DEVICE} (a Linux PM QoS file; needs root "
-                "or write access for the lab user)"]
-    return []
+    refusal = request_refusal()
+    return [] if refusal is None else [f"cpu_latency_us: {refusal}"]
 
 
 @dataclass(frozen=True)

@@ -1,17 +1,16 @@
 import json
-import os
+import struct
 
 import numpy as np
-import pytest
 
 from cuelab.cli import main
-from mca_runtime.cpu_wakeup import QOS_DEVICE
 from mca_runtime.drive_import import export_csv
 from mca_runtime.kinematics import cues
 from mca_runtime.mca import make_mca, run_streaming
 from mca_runtime.mca_bench import bench_mca
 from mca_runtime.simulator import load_simulator
 from tests.mca_runtime.mpc_drives import SMALL, pulse_drive
+from tests.mca_runtime.test_cpu_wakeup import stand_in_device
 
 DEFINITION = load_simulator("dim")
 
@@ -52,14 +51,15 @@ def test_cli_bench_rejects_a_malformed_param(tmp_path, capsys):
     assert "--param: expected KEY=VALUE, got 'horizons'" in capsys.readouterr().err
 
 
-def test_cli_bench_takes_the_cpu_latency_request_only_for_a_paced_run(tmp_path, capsys):
+def test_cli_bench_takes_the_cpu_latency_request_only_for_a_paced_run(tmp_path, capsys,
+                                                                     monkeypatch):
     path = export_csv(pulse_drive(20), tmp_path / "pulse.csv")
     assert main(["mca", "bench", "--manoeuvre", str(path), "--cpu-latency-us", "0"]) == 2
     assert "--cpu-latency-us: only with --realtime" in capsys.readouterr().err
-    if not os.access(QOS_DEVICE, os.W_OK):
-        pytest.skip(f"a paced run with the request needs write access to {QOS_DEVICE} (root)")
+    device = stand_in_device(monkeypatch, tmp_path)
     assert main(["mca", "bench", "--manoeuvre", str(path), "--mca", "filt", "--realtime",
-                 "--cpu-latency-us", "0", "--json"]) == 0
+                 "--cpu-latency-us", "25", "--json"]) == 0
     result = json.loads(capsys.readouterr().out)
-    assert result["mode"] == "realtime" and result["cpu_latency_us"] == 0
+    assert result["mode"] == "realtime" and result["cpu_latency_us"] == 25
     assert result["steps"] == 20 and result["machine"]["steal_s"] >= 0
+    assert device.read_bytes() == struct.pack("=i", 25)

@@ -1,12 +1,11 @@
-import os
 import queue
+import struct
 import threading
 import time
 
 import numpy as np
 import pytest
 
-from mca_runtime.cpu_wakeup import QOS_DEVICE
 from mca_runtime.exceptions import McaConfigError
 from mca_runtime.mca import McaStep, run_streaming
 from mca_runtime.motion import SimCommand, SimMotion
@@ -15,7 +14,7 @@ from mca_runtime.mpc_config import mpc_config
 from mca_runtime.runner import ManoeuvreSource, QueueSource, RunnerConfig, run
 from mca_runtime.simulator import load_simulator
 from tests.mca_runtime.mpc_drives import SMALL, pulse_drive
-from tests.mca_runtime.test_cpu_wakeup import holders
+from tests.mca_runtime.test_cpu_wakeup import holders, stand_in_device
 from tests.mca_runtime.test_mpc import _assert_continuous
 
 DEFINITION = load_simulator("dim")
@@ -168,15 +167,15 @@ def test_runner_config_is_validated():
         RunnerConfig(cpu_latency_us=-1)
 
 
-@pytest.mark.skipif(not os.access(QOS_DEVICE, os.W_OK),
-                    reason=f"needs write access to {QOS_DEVICE} (root)")
-def test_a_realtime_run_holds_the_cpu_latency_request_only_while_it_runs():
+def test_a_realtime_run_holds_the_cpu_latency_request_only_while_it_runs(tmp_path, monkeypatch):
+    device = stand_in_device(monkeypatch, tmp_path)
     held = []
     run(_SlowPlainMca(), ManoeuvreSource(pulse_drive(3)),
-        lambda record: held.append(holders(QOS_DEVICE)), RunnerConfig(cpu_latency_us=0))
+        lambda record: held.append(holders(device)), RunnerConfig(cpu_latency_us=0))
     assert held == [1, 1, 1]
-    assert holders(QOS_DEVICE) == 0
+    assert holders(device) == 0 and device.read_bytes() == struct.pack("=i", 0)
     held.clear()
+    device.write_bytes(b"")
     run(_SlowPlainMca(), ManoeuvreSource(pulse_drive(3)),
-        lambda record: held.append(holders(QOS_DEVICE)), RunnerConfig())
-    assert held == [0, 0, 0]
+        lambda record: held.append(holders(device)), RunnerConfig())
+    assert held == [0, 0, 0] and device.read_bytes() == b""

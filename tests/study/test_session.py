@@ -7,6 +7,7 @@ from collections import Counter
 import numpy as np
 import pytest
 
+import mca_runtime.cpu_wakeup
 from ratings.reader import read_recording
 from study.console import Console
 from study.exceptions import SessionError
@@ -152,7 +153,7 @@ def test_an_inconsistent_training_adds_a_drive_up_to_the_maximum(tmp_path):
     study.close()
 
 
-def test_run_refuses_a_begun_session_and_the_wrong_participant_kind(tmp_path):
+def test_run_refuses_a_begun_session_and_the_wrong_participant_kind(tmp_path, monkeypatch):
     study = create_study(tmp_path, TRAINING)
     enrol_synthetic(study, "P01")
     with pytest.raises(SessionError, match="participant P01 is synthetic: run it with"):
@@ -172,6 +173,9 @@ def test_run_refuses_a_begun_session_and_the_wrong_participant_kind(tmp_path):
         SessionOptions(synthetic=True, fast=True, cpu_latency_us=0)
     with pytest.raises(SessionError, match="cpu_latency_us: expected an integer >= 0"):
         SessionOptions(cpu_latency_us=-1)
+    monkeypatch.setattr(mca_runtime.cpu_wakeup, "QOS_DEVICE", str(tmp_path / "absent"))
+    with pytest.raises(SessionError, match=r"cpu_latency_us: .*absent does not exist"):
+        SessionOptions(cpu_latency_us=0)
     study.close()
 
 

@@ -2,11 +2,10 @@
 
 from __future__ import annotations
 
-import os
+import struct
 
 import pytest
 
-from mca_runtime.cpu_wakeup import QOS_DEVICE
 from mca_runtime.emulator import Emulator
 from mca_runtime.emulator_config import EmulatorConfig
 from mca_runtime.simulator import load_simulator
@@ -17,6 +16,7 @@ from study.folder import Study
 from study.session import Session, SessionOptions
 from study.synthetic import PlantedParameters
 from study.synthetic_leader import SyntheticInput
+from tests.mca_runtime.test_cpu_wakeup import stand_in_device
 from tests.study.session_helpers import (
     REALTIME,
     TRAINING,
@@ -156,12 +156,12 @@ def test_a_simulator_lost_mid_trial_is_a_technical_failure_resumed_later(tmp_pat
 
 
 @pytest.mark.slow
-def test_a_real_time_session_paces_the_drive_and_takes_spr_while_driving(tmp_path):
+def test_a_real_time_session_paces_the_drive_and_takes_spr_while_driving(tmp_path, monkeypatch):
     study = create_study(tmp_path, REALTIME)
     enrol_synthetic(study, "P01")
-    latency = 0 if os.access(QOS_DEVICE, os.W_OK) else None  # the request needs root
+    device = stand_in_device(monkeypatch, tmp_path)
     options = SessionOptions(synthetic=True, progress=False, load_manoeuvre=short_manoeuvre,
-                             live_interval_s=0.5, cpu_latency_us=latency)
+                             live_interval_s=0.5, cpu_latency_us=0)
     output = quiet()
     with Session(study, "P01", options, output=output) as session:
         result = session.run()
@@ -170,7 +170,8 @@ def test_a_real_time_session_paces_the_drive_and_takes_spr_while_driving(tmp_pat
     assert result.wall_s > 2 * short_manoeuvre("dresden-2014").duration   # the wall clock
     closed = read_recording(study.directory / drive.file)
     assert closed.metadata.extra["link"] == "udp real time"
-    assert closed.metadata.extra.get("cpu_latency_us") == (None if latency is None else "0")
+    assert closed.metadata.extra["cpu_latency_us"] == "0"
+    assert device.read_bytes() == struct.pack("=i", 0)
     assert sorted(closed["/rating/section"]["section"]) == [1, 2]
     # Under load the paced loop answers fewer vehicle states (older ones are superseded, or a
     # tick finds no new one), so the count is not fixed; what must hold is that every command
@@ -184,5 +185,6 @@ def test_a_real_time_session_paces_the_drive_and_takes_spr_while_driving(tmp_pat
     assert link["vehicle"]["received"] + link["vehicle"]["lost"] == samples
     assert "knob" in output.getvalue() and "[A]" in output.getvalue()
     opened = read_recording(study.directory / watch.file)
+    assert opened.metadata.extra["cpu_latency_us"] == "0"  # held in every drive
     assert len(opened["/rating/continuous"]) == short_manoeuvre("dresden-2014").n
     study.close()
