@@ -34,6 +34,7 @@ import numpy as np
 import pandas as pd
 
 from mca_runtime.gc_pause import paused_gc
+from ratings._mcap_scan import Payloads
 from ratings.topics import NONFINITE_SPELLINGS, Column, Field, Topic
 
 __all__ = ["BATCH", "DecodedTopic", "check_message", "decode_topic"]
@@ -337,6 +338,9 @@ def decode_topic(topic: Topic, datas: Sequence[bytes]) -> DecodedTopic:
     DecodedTopic
         Columns of the messages that match the schema; indices and reasons of the others.
     """
+    numeric = _numeric_columns(topic, datas)
+    if numeric is not None:
+        return numeric
     with paused_gc():  # the decoded objects are freed before the collector runs again
         if topic.extra_fields:
             decoded, rows, errors = _decode_all(topic, datas[:])
@@ -353,6 +357,38 @@ def decode_topic(topic: Topic, datas: Sequence[bytes]) -> DecodedTopic:
         columns = {k: _take(v, ~drop) for k, v in columns.items()}
         nulls = {k: v[~drop] for k, v in nulls.items()}
     return DecodedTopic(columns, rows_array, errors, nulls)
+
+
+def _numeric_columns(topic: Topic, datas: Sequence) -> DecodedTopic | None:
+    """Decode by the compiled decoder of numeric topics, or None where it does not apply.
+
+    None for other topics, and when any message is not in the template layout or breaks a
+    bound or integrality: then msgspec decodes the topic, with its reasons per message.
+    numba is imported here, on first use, so that writing a recording does not load it.
+    """
+    from ratings._numeric_json import joined, numeric_template
+
+    template = numeric_template(topic)
+    if template is None or len(datas) == 0:
+        return None
+    decoded = template.decode(*(datas.located() if isinstance(datas, Payloads) else joined(datas)))
+    if decoded is None:
+        return None
+    values, null_flags = decoded
+    columns: dict[str, Any] = {}
+    nulls: dict[str, np.ndarray] = {}
+    for k, column in enumerate(template.columns):
+        leaf = column.field
+        columns[column.label] = values[:, k]
+        if leaf.kind == "raw" or leaf.nullable:
+            nulls[column.label] = null_flags[:, k].copy()
+        if leaf.kind == "boolean":
+            columns[column.label] = values[:, k] == 1.0
+        elif leaf.kind == "integer":
+            columns[column.label], reasons = _integers(column, values[:, k], nulls)
+            if reasons:
+                return None
+    return DecodedTopic(columns, np.arange(len(datas), dtype=np.int64), [], nulls)
 
 
 def _take(values: Any, keep: np.ndarray) -> Any:

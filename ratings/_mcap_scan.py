@@ -38,10 +38,6 @@ _RECORD = struct.Struct("<BQ")
 _CHUNK_HEAD = struct.Struct("<QQQII")  # start, end, uncompressed size, crc, compression length
 _MESSAGE_HEAD = struct.Struct("<HIQQ")  # channel, sequence, log time, publish time
 _MESSAGE_FIXED = 9 + _MESSAGE_HEAD.size  # opcode + length + fixed message fields = 31 bytes
-_HEAD_DTYPE = np.dtype(
-    [("op", "u1"), ("length", "<u8"), ("channel", "<u2"), ("sequence", "<u4"), ("log", "<u8")]
-)
-
 
 @dataclass
 class Damage:
@@ -79,7 +75,7 @@ class ChannelMessages:
 
     log_time: np.ndarray
     sequence: np.ndarray
-    _segments: list[bytes] = field(repr=False)
+    _segments: Segments = field(repr=False)
     _where: np.ndarray = field(repr=False)  # rows: segment, start, stop
     _data: list[bytes] | None = field(default=None, repr=False)
 
@@ -98,6 +94,25 @@ class ChannelMessages:
         return Payloads(self._segments, self._where)
 
 
+class Segments:
+    """The decompressed chunks (and unchunked record runs) of a scan, shared by its channels."""
+
+    def __init__(self, buffers: list[bytes]) -> None:
+        self._buffers = buffers
+        self._arena: tuple[np.ndarray, np.ndarray] | None = None
+
+    def __getitem__(self, index: int) -> bytes:
+        return self._buffers[index]
+
+    def arena(self) -> tuple[np.ndarray, np.ndarray]:
+        """All buffers joined into one uint8 array (on first use), and where each starts."""
+        if self._arena is None:
+            sizes = np.array([len(b) for b in self._buffers], dtype=np.int64)
+            starts = np.cumsum(sizes) - sizes
+            self._arena = np.frombuffer(b"".join(self._buffers), dtype=np.uint8), starts
+        return self._arena
+
+
 class Payloads(Sequence):
     """Messages sliced out of decompressed chunks on access (``payloads[a:b]`` is a list).
 
@@ -105,9 +120,16 @@ class Payloads(Sequence):
     every message of a topic.
     """
 
-    def __init__(self, segments: list[bytes], where: np.ndarray) -> None:
+    def __init__(self, segments: Segments, where: np.ndarray) -> None:
         self._segments = segments
+        self._where = where
         self._segment, self._start, self._stop = (column.tolist() for column in where.T)
+
+    def located(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Return the joined chunks (uint8) and the start and stop offset of every message."""
+        arena, offsets = self._segments.arena()
+        shift = offsets[self._where[:, 0]]
+        return arena, shift + self._where[:, 1], shift + self._where[:, 2]
 
     def __len__(self) -> int:
         return len(self._segment)
@@ -345,14 +367,12 @@ def _collect_messages(scan: Scan, segments: list, chunks: dict[int, _Chunk], ver
         rows[:, 3] = number
         found.append(rows)
     rows = np.concatenate(found) if found else np.empty((0, 6), np.int64)
+    segments = Segments(buffers)
     for channel in np.unique(rows[:, 0]).tolist():
         mine = rows[rows[:, 0] == channel]
         scan.messages[channel] = ChannelMessages(
-            mine[:, 2].copy(), mine[:, 1].copy(), buffers, mine[:, 3:].copy()
+            mine[:, 2].copy(), mine[:, 1].copy(), segments, mine[:, 3:].copy()
         )
-
-
-_HEAD_SPAN = np.arange(_HEAD_DTYPE.itemsize)
 
 
 def _indexed(records: bytes, indexes: list[tuple[int, np.ndarray]]):
@@ -360,38 +380,21 @@ def _indexed(records: bytes, indexes: list[tuple[int, np.ndarray]]):
 
     Returns the message rows (channel, sequence, log time, 0, start, stop) and the byte
     ranges between messages (schemas, channels, ...), which are walked record by record.
+    numba is imported here, on first use, so that writing a recording does not load it.
     """
+    from ratings._mcap_index import locate_messages
+
     offset = np.concatenate([entries[:, 1] for _, entries in indexes]).astype(np.int64)
     channel = np.concatenate([np.full(len(entries), ch, np.int64) for ch, entries in indexes])
     log = np.concatenate([entries[:, 0] for _, entries in indexes]).astype(np.int64)
     order = np.argsort(offset, kind="stable")
     offset, channel, log = offset[order], channel[order], log[order]
+    rows = np.empty((len(offset), 6), dtype=np.int64)
+    data = np.frombuffer(records, dtype=np.uint8)
+    if not len(offset) or not locate_messages(data, offset, channel, log, rows):
+        return None
     size = len(records)
-    if not len(offset) or offset[0] < 0 or offset[-1] + _MESSAGE_FIXED > size:
-        return None
-    heads = np.frombuffer(records, np.uint8)[offset[:, None] + _HEAD_SPAN].view(_HEAD_DTYPE)
-    heads = heads.ravel()
-    stop = offset + 9 + heads["length"].astype(np.int64)
-    if not (
-        np.all(heads["op"] == Opcode.MESSAGE)
-        and np.all(stop >= offset + _MESSAGE_FIXED)
-        and stop[-1] <= size
-        and np.all(offset[1:] >= stop[:-1])
-        and np.array_equal(heads["channel"], channel)
-        and np.array_equal(heads["log"].astype(np.int64), log)
-    ):
-        return None
-    rows = np.column_stack(
-        [
-            channel,
-            heads["sequence"].astype(np.int64),
-            log,
-            np.zeros_like(offset),
-            offset + _MESSAGE_FIXED,
-            stop,
-        ]
-    )
-    previous_end = np.concatenate([[0], stop])
+    previous_end = np.concatenate([[0], rows[:, 5]])
     next_start = np.concatenate([offset, [size]])
     gaps = np.flatnonzero(next_start > previous_end)
     return rows, list(zip(previous_end[gaps].tolist(), next_start[gaps].tolist(), strict=True))
