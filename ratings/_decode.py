@@ -360,35 +360,86 @@ def decode_topic(topic: Topic, datas: Sequence[bytes]) -> DecodedTopic:
 
 
 def _numeric_columns(topic: Topic, datas: Sequence) -> DecodedTopic | None:
-    """Decode by the compiled decoder of numeric topics, or None where it does not apply.
+    """Decode by the compiled decoder (:mod:`ratings._numeric_json`), or None where it does not.
 
-    None for other topics, and when any message is not in the template layout or breaks a
-    bound or integrality: then msgspec decodes the topic, with its reasons per message.
-    numba is imported here, on first use, so that writing a recording does not load it.
+    None for topics with other kinds of fields, and when any message is not in the template
+    layout or breaks a bound or integrality: then msgspec decodes the topic, with its
+    reasons per message. numba is imported here, on first use, so that writing a recording
+    does not load it.
     """
-    from ratings._numeric_json import joined, numeric_template
+    from ratings._numeric_json import joined, layout_template, numeric_template
 
-    template = numeric_template(topic)
-    if template is None or len(datas) == 0:
+    if len(datas) == 0:
         return None
-    decoded = template.decode(*(datas.located() if isinstance(datas, Payloads) else joined(datas)))
-    if decoded is None:
+    first = _first_object(datas[0]) if topic.extra_fields else None
+    if topic.extra_fields:
+        template = None if first is None else layout_template(first, ())
+    else:
+        template = numeric_template(topic)
+    if template is None:
         return None
-    values, null_flags = decoded
+    slots = template.decode(*(datas.located() if isinstance(datas, Payloads) else joined(datas)))
+    if slots is None:
+        return None
+    if topic.extra_fields:
+        columns = _layout_columns(topic, first, slots)
+        return None if columns is None else DecodedTopic(columns, np.arange(len(datas)))
     columns: dict[str, Any] = {}
     nulls: dict[str, np.ndarray] = {}
-    for k, column in enumerate(template.columns):
+    for k, column in enumerate(topic.columns):
         leaf = column.field
-        columns[column.label] = values[:, k]
+        columns[column.label] = slots.values[:, k]
         if leaf.kind == "raw" or leaf.nullable:
-            nulls[column.label] = null_flags[:, k].copy()
+            nulls[column.label] = slots.nulls[:, k].copy()
         if leaf.kind == "boolean":
-            columns[column.label] = values[:, k] == 1.0
+            columns[column.label] = slots.values[:, k] == 1.0
         elif leaf.kind == "integer":
-            columns[column.label], reasons = _integers(column, values[:, k], nulls)
+            columns[column.label], reasons = _integers(column, slots.values[:, k], nulls)
             if reasons:
                 return None
     return DecodedTopic(columns, np.arange(len(datas), dtype=np.int64), [], nulls)
+
+
+def _first_object(data: Any) -> dict | None:
+    """Return the first message decoded if it is a JSON object (its layout is the template)."""
+    try:
+        decoded = msgspec.json.decode(data)
+    except msgspec.DecodeError:
+        return None
+    return decoded if isinstance(decoded, dict) else None
+
+
+def _layout_columns(topic: Topic, first: dict, slots: Any) -> dict[str, Any] | None:
+    """Columns of a topic with extra fields as :func:`_mapping_columns` builds them, or None.
+
+    None where msgspec's result would differ or report a bad message: a required field
+    missing or not a number within its bound, strings that all spell non-finite numbers
+    (msgspec's column would be floats).
+    """
+    declared = {c.path: c for c in topic.columns}
+    keys = list(first)
+    required = [c.path for c in topic.columns if c.field.required]
+    columns: dict[str, Any] = {}
+    for key in required + [k for k in keys if k not in required]:
+        if key not in keys:
+            return None
+        k = keys.index(key)
+        column = declared.get(key)
+        if k in slots.strings:
+            values = slots.strings[k]
+            if key in required or set(values) <= NONFINITE_SPELLINGS.keys():
+                return None
+        elif type(first[key]) is bool:
+            if key in required:
+                return None
+            values = (slots.values[:, k] == 1.0).tolist()
+        else:
+            values = slots.values[:, k]
+            low = column.field.minimum if key in required else None
+            if low is not None and (values < low).any():
+                return None
+        columns[column.label if column is not None else key] = values
+    return columns
 
 
 def _take(values: Any, keep: np.ndarray) -> Any:

@@ -28,7 +28,10 @@ per machine on first use (``cache=True`` keeps the machine code in ``__pycache__
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
 
+import msgspec
 import numba
 import numpy as np
 from llvmlite import ir
@@ -38,7 +41,7 @@ from numba.extending import intrinsic
 
 from ratings.topics import Field, Topic
 
-__all__ = ["NumericTemplate", "joined", "numeric_template"]
+__all__ = ["NumericTemplate", "Slots", "joined", "layout_template", "numeric_template"]
 
 _SMALLEST_POWER = -342
 _LARGEST_POWER = 308
@@ -71,9 +74,10 @@ _POWERS = _powers_of_five()
 
 _U = np.uint64
 
-NUMBER, NULLABLE, RAW, BOOLEAN = 0, 1, 2, 3
+NUMBER, NULLABLE, RAW, BOOLEAN, STRING = 0, 1, 2, 3, 4
 """Slot kinds: a finite number; a number or ``null``; a number, ``null`` or a non-finite
-spelling (:data:`ratings.topics.NONFINITE_SPELLINGS`); ``true`` or ``false``."""
+spelling (:data:`ratings.topics.NONFINITE_SPELLINGS`); ``true`` or ``false``; a string of
+at most 255 printable ASCII characters without escapes."""
 
 _NULL = np.frombuffer(b"null", np.uint8)
 _TRUE = np.frombuffer(b"true", np.uint8)
@@ -213,8 +217,29 @@ def _word(data, p, stop, word):
 
 
 @numba.njit(cache=True, inline="always")
+def _string(data, p, stop):
+    """Parse the string at ``data[p:]``: (start of its text or -1, its length, end)."""
+    if p >= stop or data[p] != 34:  # '"'
+        return np.int64(-1), 0, p
+    q = p + 1
+    while q < stop and data[q] != 34:
+        if data[q] == 92 or data[q] < 32 or data[q] >= 128:  # escape, control, non-ASCII
+            return np.int64(-1), 0, p
+        q += 1
+    if q >= stop or q - p - 1 > 255:
+        return np.int64(-1), 0, p
+    return np.int64(p + 1), q - p - 1, q + 1
+
+
+@numba.njit(cache=True, inline="always")
 def _value(data, p, stop, kind, powers):
-    """Parse the slot value at ``data[p:]``: (bits or -1, 1 if it is ``null`` else 0, end)."""
+    """Parse the slot value at ``data[p:]``: (bits or -1, flag, end).
+
+    The flag is 1 for ``null`` (0 otherwise); for strings, bits and flag are the start
+    and length of the text.
+    """
+    if kind == STRING:
+        return _string(data, p, stop)
     if kind == BOOLEAN:
         if _word(data, p, stop, _TRUE):
             return np.int64(1), 0, p + 4
@@ -236,8 +261,8 @@ def _value(data, p, stop, kind, powers):
 
 
 @numba.njit(cache=True, nogil=True)
-def _decode(data, starts, stops, literals, literal_starts, kinds, out, nulls, powers):
-    """Fill ``out`` (messages × slots: IEEE bits, booleans 0/1) and ``nulls`` (1 for null).
+def _decode(data, starts, stops, literals, literal_starts, kinds, out, flags, powers):
+    """Fill ``out`` (messages × slots: IEEE bits, booleans 0/1) and ``flags`` (see _value).
 
     Returns the index of the first message not in the template layout, or -1.
     """
@@ -256,36 +281,56 @@ def _decode(data, starts, stops, literals, literal_starts, kinds, out, nulls, po
             p += b - a
             if k == slots:
                 break
-            bits, null, p = _value(data, p, stop, kinds[k], powers)
+            bits, flag, p = _value(data, p, stop, kinds[k], powers)
             if bits == -1:
                 return m
             out[m, k] = bits
-            nulls[m, k] = null
+            flags[m, k] = flag
         if p != stop:
             return m
     return -1
 
 
-class NumericTemplate:
-    """The fixed layout of one topic's messages: literal text around value slots.
+@dataclass(frozen=True)
+class Slots:
+    """The values of every slot of the decoded messages.
 
     Attributes
     ----------
-    columns : tuple of Column
-        The column of every slot, in message order (= ``Topic.columns``).
+    values : numpy.ndarray
+        (messages, slots) float64: numbers (NaN for ``null``), booleans as 0.0/1.0.
+    nulls : numpy.ndarray
+        (messages, slots) bool: where a slot holds ``null``.
+    strings : dict
+        Slot index → the text of every message, for string slots.
     """
 
-    def __init__(self, topic: Topic) -> None:
-        pieces = _literal_pieces(topic.fields)
+    values: np.ndarray
+    nulls: np.ndarray
+    strings: dict[int, list[str]]
+
+
+class NumericTemplate:
+    """A fixed message layout: literal text around value slots, each of one kind.
+
+    Parameters
+    ----------
+    pieces : list of bytes
+        The literal text before each slot, and after the last (one more than slots).
+    kinds : sequence of int
+        :data:`NUMBER`, :data:`NULLABLE`, :data:`RAW`, :data:`BOOLEAN` or :data:`STRING`.
+    bounds : sequence of (float or None, float or None)
+        Inclusive minimum and maximum of each slot's numbers.
+    """
+
+    def __init__(self, pieces: list[bytes], kinds: Sequence[int], bounds: Sequence) -> None:
         self._literals = np.frombuffer(b"".join(pieces), dtype=np.uint8)
         self._literal_starts = np.cumsum([0] + [len(p) for p in pieces]).astype(np.int64)
-        self._kinds = np.array([_slot_kind(c.field) for c in topic.columns], dtype=np.int64)
-        self.columns = topic.columns
+        self._kinds = np.array(kinds, dtype=np.int64)
+        self._bounds = tuple(bounds)
 
-    def decode(
-        self, data: np.ndarray, starts: np.ndarray, stops: np.ndarray
-    ) -> tuple[np.ndarray, np.ndarray] | None:
-        """Values and null flags of the messages ``data[starts[i]:stops[i]]``, or None if declined.
+    def decode(self, data: np.ndarray, starts: np.ndarray, stops: np.ndarray) -> Slots | None:
+        """Decode the messages ``data[starts[i]:stops[i]]``; None if any is declined.
 
         Parameters
         ----------
@@ -293,30 +338,39 @@ class NumericTemplate:
             uint8 buffer holding the messages (the joined decompressed chunks).
         starts, stops : numpy.ndarray
             int64 offsets of every message in ``data``.
-
-        Returns
-        -------
-        values : numpy.ndarray
-            (N, slots) float64: the numbers (NaN for ``null``), booleans as 0.0/1.0.
-        nulls : numpy.ndarray
-            (N, slots) bool: where a slot holds ``null``.
         """
-        shape = (len(starts), len(self.columns))
-        bits, nulls = np.empty(shape, dtype=np.int64), np.empty(shape, dtype=np.uint8)
+        shape = (len(starts), len(self._kinds))
+        bits, flags = np.empty(shape, dtype=np.int64), np.empty(shape, dtype=np.uint8)
         declined = _decode(data, starts, stops, self._literals, self._literal_starts,
-                           self._kinds, bits, nulls, _POWERS)
+                           self._kinds, bits, flags, _POWERS)
         if declined != -1:
             return None
+        strings = {
+            k: _texts(data, bits[:, k], flags[:, k])
+            for k in np.flatnonzero(self._kinds == STRING).tolist()
+        }
         values = bits.view(np.float64)
         booleans = self._kinds == BOOLEAN
         values[:, booleans] = bits[:, booleans]
-        for k, column in enumerate(self.columns):
-            low, high = column.field.minimum, column.field.maximum
+        values[:, self._kinds == STRING] = np.nan
+        for k, (low, high) in enumerate(self._bounds):
             if (low is not None and (values[:, k] < low).any()) or (
                 high is not None and (values[:, k] > high).any()
             ):
                 return None
-        return values, nulls.view(bool)
+        nulls = flags.view(bool) & (self._kinds != STRING)
+        return Slots(values, nulls, strings)
+
+
+def _texts(data: np.ndarray, starts: np.ndarray, lengths: np.ndarray) -> list[str]:
+    """Return the ASCII strings ``data[start:start + length]``, gathered at once."""
+    width = int(lengths.max()) if len(lengths) else 0
+    if width == 0:
+        return [""] * len(starts)
+    columns = np.arange(width)
+    gathered = data[np.minimum(starts[:, None] + columns, len(data) - 1)]
+    gathered[columns >= lengths[:, None]] = 0  # shorter strings: padded with NUL (dropped)
+    return np.char.decode(gathered.view(f"S{width}").ravel(), "ascii").tolist()
 
 
 def _slot_kind(leaf: Field) -> int:
@@ -379,8 +433,37 @@ def numeric_template(topic: Topic) -> NumericTemplate | None:
     """Return the template of a topic of numbers, vectors and booleans only, else None."""
     if topic.name not in _TEMPLATES:
         eligible = not topic.extra_fields and bool(topic.fields) and _numeric(topic.fields)
-        _TEMPLATES[topic.name] = NumericTemplate(topic) if eligible else None
+        _TEMPLATES[topic.name] = (
+            NumericTemplate(
+                _literal_pieces(topic.fields),
+                [_slot_kind(c.field) for c in topic.columns],
+                [(c.field.minimum, c.field.maximum) for c in topic.columns],
+            )
+            if eligible
+            else None
+        )
     return _TEMPLATES[topic.name]
+
+
+def layout_template(message: dict[str, Any], bounds: Sequence) -> NumericTemplate | None:
+    """Return the template of messages laid out as ``message`` (decoded JSON), else None.
+
+    For topics with extra fields, whose layout is known only from a message. Numbers
+    (including integers), booleans and strings are slots; None for any other value.
+    """
+    pieces, kinds, text = [], [], b"{"
+    for i, (key, value) in enumerate(message.items()):
+        if type(value) in (int, float):
+            kinds.append(NUMBER)
+        elif type(value) is bool:
+            kinds.append(BOOLEAN)
+        elif type(value) is str:
+            kinds.append(STRING)
+        else:
+            return None
+        pieces.append(text + (b"," if i else b"") + msgspec.json.encode(key) + b":")
+        text = b""
+    return NumericTemplate([*pieces, b"}"], kinds, bounds) if kinds else None
 
 
 def joined(datas: Sequence[bytes]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

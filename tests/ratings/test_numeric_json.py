@@ -218,3 +218,61 @@ def test_joined_locates_every_message():
     datas = [b'{"a":1}', b"", json.dumps({"b": [1, 2]}).encode()]
     data, starts, stops = joined(datas)
     assert [bytes(data[a:b]) for a, b in zip(starts, stops, strict=True)] == datas
+
+
+def _diagnostics(n=40):
+    return [
+        encode_message(
+            TOPICS["/mca/diagnostics"],
+            {"t": k / 100, "step_ms": 0.1 + k / 7, "iterations": k, "status": "solved",
+             "converged": k % 2 == 0},
+        )
+        for k in range(n)
+    ]
+
+
+def test_diagnostics_take_the_compiled_path_in_the_first_message_layout():
+    topic = TOPICS["/mca/diagnostics"]
+    datas = _diagnostics()
+    fast = _decode._numeric_columns(topic, datas)
+    assert fast is not None
+    _assert_same(fast, _slow(topic, datas))
+    assert fast.columns["status"] == ["solved"] * 40
+    assert fast.columns["converged"] == [k % 2 == 0 for k in range(40)]
+
+
+DIAGNOSTICS_MUTATIONS = [
+    lambda d: d.replace(b'"solved"', b'"sol\\u0076ed"'),  # an escape: msgspec's
+    lambda d: d.replace(b'"solved"', b'"NaN"'),  # a spelling: becomes a float
+    lambda d: d.replace(b'"solved"', b"null"),
+    lambda d: d.replace(b'"solved"', b"1.5"),  # another type in the slot
+    lambda d: d.replace(b'"step_ms":', b'"step_ms":-'),  # below its minimum, same layout
+    lambda d: d.replace(b',"iterations":', b',"extra":0,"iterations":'),  # another layout
+    lambda d: d.replace(b'"converged":', b'"converged":0,"c":'),
+    lambda d: b'{"step_ms":1.0,' + d[1:].replace(b',"step_ms":', b',"s":'),  # key order
+]
+
+
+@pytest.mark.parametrize("mutation", range(len(DIAGNOSTICS_MUTATIONS)))
+@pytest.mark.parametrize("position", [0, 17])  # the first message sets the layout
+def test_diagnostics_outside_the_layout_give_msgspec_results(mutation, position):
+    topic = TOPICS["/mca/diagnostics"]
+    datas = _diagnostics()
+    changed = DIAGNOSTICS_MUTATIONS[mutation](datas[position])
+    assert changed != datas[position]
+    datas[position] = changed
+    _assert_same(decode_topic(topic, datas), _slow(topic, datas))
+
+
+def test_a_string_slot_of_only_spellings_is_msgspec_s_float_column():
+    topic = TOPICS["/mca/diagnostics"]
+    datas = [d.replace(b'"solved"', b'"Infinity"') for d in _diagnostics()]
+    slow = _slow(topic, datas)
+    assert slow.columns["status"].tolist() == [math.inf] * 40
+    _assert_same(decode_topic(topic, datas), slow)
+
+
+def test_recorder_diagnostics_with_spellings_and_nulls_give_msgspec_results():
+    topic = TOPICS["/mca/diagnostics"]
+    datas = [encode_message(topic, m) for t, m in trial_messages(2.0) if t == topic.name]
+    _assert_same(decode_topic(topic, datas), _slow(topic, datas))
