@@ -105,11 +105,19 @@ class Segments:
         return self._buffers[index]
 
     def arena(self) -> tuple[np.ndarray, np.ndarray]:
-        """All buffers joined into one uint8 array (on first use), and where each starts."""
+        """All buffers copied into one uint8 array (on first use), and where each starts.
+
+        A numpy array rather than ``bytes.join``: numpy backs it with huge pages, which
+        halves the copy's time (page faults).
+        """
         if self._arena is None:
             sizes = np.array([len(b) for b in self._buffers], dtype=np.int64)
             starts = np.cumsum(sizes) - sizes
-            self._arena = np.frombuffer(b"".join(self._buffers), dtype=np.uint8), starts
+            arena = np.empty(int(sizes.sum()), dtype=np.uint8)
+            for buffer, start, size in zip(self._buffers, starts.tolist(), sizes.tolist(),
+                                           strict=True):
+                arena[start : start + size] = np.frombuffer(buffer, dtype=np.uint8)
+            self._arena = arena, starts
         return self._arena
 
 

@@ -36,7 +36,7 @@ import numba
 import numpy as np
 from llvmlite import ir
 from numba import types
-from numba.cpython.unsafe.numbers import leading_zeros
+from numba.cpython.unsafe.numbers import leading_zeros, trailing_zeros
 from numba.extending import intrinsic
 
 from ratings.topics import Field, Topic
@@ -145,55 +145,116 @@ def _to_bits(q, w, negative, powers):
     return np.int64(bits)
 
 
+@intrinsic
+def _load8(typingctx, data, p):
+    """``data[p:p + 8]`` (a uint8 array) as one little-endian uint64: one unaligned load."""
+    signature = types.uint64(data, types.intp)
+
+    def codegen(context, builder, signature, args):
+        array = context.make_array(signature.args[0])(context, builder, args[0])
+        address = builder.gep(array.data, [args[1]])
+        return builder.load(builder.bitcast(address, ir.IntType(64).as_pointer()), align=1)
+
+    return signature, codegen
+
+
+_POWERS_OF_TEN = np.array([10**k for k in range(9)], dtype=np.uint64)
+
+
 @numba.njit(cache=True, inline="always")
-def _number(data, p, stop, powers):
-    """Parse the JSON number at ``data[p:]``; return (IEEE bits or -1, end position)."""
-    negative = False
-    if p < stop and data[p] == 45:  # '-'
-        negative = True
+def _digit_run(data, p):
+    """(value, count) of the up to 8 ASCII digits at ``data[p:]``, in a few word operations.
+
+    The first non-digit of the 8 bytes is the lowest byte whose ``b + 0x46`` or ``b - 0x30``
+    has its top bit set (carries and borrows only run towards later bytes); the digits
+    before it, shifted up behind ``'0'`` padding, are summed by SWAR multiplications
+    (as in fast_float's ``parse_eight_digits_unrolled``).
+    """
+    v = _load8(data, p)
+    nondigit = ((v + _U(0x4646464646464646)) | (v - _U(0x3030303030303030))) & _U(
+        0x8080808080808080
+    )
+    count = 8 if nondigit == _U(0) else np.int64(trailing_zeros(nondigit)) >> 3
+    if count == 0:
+        return _U(0), 0
+    if count < 8:
+        shift = _U(8 * (8 - count))
+        v = (v << shift) | (_U(0x3030303030303030) >> _U(8 * count))
+    v = v - _U(0x3030303030303030)
+    v = v * _U(10) + (v >> _U(8))
+    mask = _U(0x000000FF000000FF)
+    v = (v & mask) * _U(0x000F424000000064) + ((v >> _U(16)) & mask) * _U(0x0000271000000001)
+    return v >> _U(32), count
+
+
+@numba.njit(cache=True, inline="always")
+def _digits(data, p, w, digits):
+    """Append the digits at ``data[p:]`` to ``w``; return (w, digits counted, end)."""
+    while p + 8 <= data.shape[0]:
+        value, count = _digit_run(data, p)
+        w = w * _POWERS_OF_TEN[count] + value
+        digits += count
+        p += count
+        if count < 8:
+            return w, digits, p
+    while _digit(data[p]) <= _U(9):
+        w = w * _U(10) + _digit(data[p])
+        digits += 1
         p += 1
-    if p >= stop or not 48 <= data[p] <= 57:
+    return w, digits, p
+
+
+@numba.njit(cache=True, inline="always")
+def _digit(c):
+    """Return the value of an ASCII digit byte; 10 or more for any other byte."""
+    return _U(c) - _U(48)
+
+
+@numba.njit(cache=True, inline="always")
+def _number(data, p, powers):
+    """Parse the JSON number at ``data[p:]``; return (IEEE bits or -1, end position).
+
+    A byte that cannot continue a number must follow in ``data`` (every message ends with
+    ``}``), so the loops need no bounds checks.
+    """
+    negative = data[p] == 45  # '-'
+    if negative:
+        p += 1
+    if _digit(data[p]) > _U(9):
         return np.int64(-1), p
     w = _U(0)
     digits = 0  # significant digits (after leading zeros)
     if data[p] == 48:  # '0' must stand alone
         p += 1
-        if p < stop and 48 <= data[p] <= 57:
+        if _digit(data[p]) <= _U(9):
             return np.int64(-1), p
     else:
-        while p < stop and 48 <= data[p] <= 57:
-            w = w * _U(10) + _U(data[p] - 48)
-            digits += 1
-            p += 1
+        w, digits, p = _digits(data, p, w, digits)
     exponent = 0
     fraction = False
-    if p < stop and data[p] == 46:  # '.'
+    if data[p] == 46:  # '.'
         fraction = True
         p += 1
         first = p
         if digits == 0:
-            while p < stop and data[p] == 48:  # leading zeros: not significant
+            while data[p] == 48:  # leading zeros: not significant
                 p += 1
-        while p < stop and 48 <= data[p] <= 57:
-            w = w * _U(10) + _U(data[p] - 48)
-            digits += 1
-            p += 1
+        w, digits, p = _digits(data, p, w, digits)
         if p == first:
             return np.int64(-1), p
         exponent = first - p
-    if p < stop and (data[p] == 101 or data[p] == 69):  # 'e' or 'E'
+    if data[p] == 101 or data[p] == 69:  # 'e' or 'E'
         fraction = True
         p += 1
-        negative_exponent = False
-        if p < stop and (data[p] == 43 or data[p] == 45):
-            negative_exponent = data[p] == 45
+        negative_exponent = data[p] == 45
+        if data[p] == 43 or data[p] == 45:
             p += 1
         first = p
         explicit = 0
-        while p < stop and 48 <= data[p] <= 57 and p - first < 5:
-            explicit = explicit * 10 + (data[p] - 48)
+        while _digit(data[p]) <= _U(9) and p - first < 5:
+            explicit = explicit * 10 + np.int64(_digit(data[p]))
             p += 1
-        if p == first or (p < stop and 48 <= data[p] <= 57):
+        if p == first or _digit(data[p]) <= _U(9):
             return np.int64(-1), p
         exponent += -explicit if negative_exponent else explicit
     if digits > 19:
@@ -256,7 +317,7 @@ def _value(data, p, stop, kind, powers):
         if _word(data, p, stop, _SPELLED_MINUS_INFINITY):
             return _MINUS_INFINITY_BITS, 0, p + 11
         return np.int64(-1), 0, p
-    bits, p = _number(data, p, stop, powers)
+    bits, p = _number(data, p, powers)
     return bits, 0, p
 
 
@@ -267,9 +328,12 @@ def _decode(data, starts, stops, literals, literal_starts, kinds, out, flags, po
     Returns the index of the first message not in the template layout, or -1.
     """
     slots = out.shape[1]
+    final = literals[literals.shape[0] - 1]  # every message ends with it: a sentinel
     for m in range(starts.shape[0]):
         p = starts[m]
         stop = stops[m]
+        if stop <= p or data[stop - 1] != final:
+            return m
         for k in range(slots + 1):
             a = literal_starts[k]
             b = literal_starts[k + 1]

@@ -41,9 +41,9 @@ def test_powers_of_five_equal_the_published_table(q, high, low):
 
 def _parse(text: str) -> float | None:
     """The compiled parser's value of a whole JSON number, None where it declines."""
-    data = np.frombuffer(text.encode(), dtype=np.uint8)
-    bits, end = _number(data, 0, len(data), _POWERS)
-    if bits == -1 or end != len(data):
+    data = np.frombuffer(text.encode() + b"}", dtype=np.uint8)  # a message ends with }
+    bits, end = _number(data, 0, _POWERS)
+    if bits == -1 or end != len(data) - 1:
         return None
     return struct.unpack("<d", struct.pack("<q", bits))[0]
 
