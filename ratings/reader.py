@@ -50,6 +50,7 @@ from ratings._checks import (
     validate_fully,
 )
 from ratings._decode import DecodedTopic, decode_topic
+from ratings._handover import run_packed, unpack
 from ratings._mcap_scan import Scan, scan_mcap
 from ratings.exceptions import (
     MetadataError,
@@ -571,18 +572,19 @@ def _read_parallel(paths: Sequence[Path], processes: int, topics: tuple, full_va
     gc.freeze()  # forked children must not touch (and so copy) the parent's objects in a GC pass
     try:
         with ProcessPoolExecutor(processes - 1, mp_context=context) as pool:
-            futures = {
-                k: pool.submit(_read_quietly, paths[k], topics, full_validation) for k in theirs
+            futures = {  # results come back through shared memory (ratings._handover)
+                k: pool.submit(run_packed, _read_quietly, paths[k], topics, full_validation)
+                for k in theirs
             }
             if split:  # the other process decodes one half of the last file's topics
                 local, remote = _halves(topics)
-                part = pool.submit(_read_part, paths[-1], remote, full_validation)
+                part = pool.submit(run_packed, _read_part, paths[-1], remote, full_validation)
             for k in mine:
                 results[k] = _read_quietly(paths[k], topics, full_validation)
             if split:
                 results[whole] = _read_split(paths[-1], topics, local, full_validation, part)
             for k, future in futures.items():
-                results[k] = future.result()
+                results[k] = unpack(future.result())
     finally:
         gc.unfreeze()
     return [results[k] for k in range(len(paths))]
@@ -593,8 +595,9 @@ def _read_split(
 ) -> Recording:
     """Read a file, decoding the ``local`` topics here and taking the others from ``part``.
 
-    ``part`` is the future of :func:`_read_part` of the other topics in another process.
+    ``part`` is the future of :func:`_read_part` of the other topics in another process
+    (packed by :func:`ratings._handover.run_packed`).
     """
     scan = _scan(path)
     done = _decode_part(path, scan, local, full_validation)
-    return _read(path, topics, full_validation, done | part.result(), scan)
+    return _read(path, topics, full_validation, done | unpack(part.result()), scan)
