@@ -131,7 +131,7 @@ class Payloads(Sequence):
     def __init__(self, segments: Segments, where: np.ndarray) -> None:
         self._segments = segments
         self._where = where
-        self._segment, self._start, self._stop = (column.tolist() for column in where.T)
+        self._lists: tuple[list, list, list] | None = None  # for slicing, made on first use
 
     def located(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Return the joined chunks (uint8) and the start and stop offset of every message."""
@@ -140,18 +140,20 @@ class Payloads(Sequence):
         return arena, shift + self._where[:, 1], shift + self._where[:, 2]
 
     def __len__(self) -> int:
-        return len(self._segment)
+        return len(self._where)
 
     def __getitem__(self, index):
-        if isinstance(index, slice):
-            segments = self._segments
-            return [
-                segments[g][a:b]
-                for g, a, b in zip(
-                    self._segment[index], self._start[index], self._stop[index], strict=True
-                )
-            ]
-        return self._segments[self._segment[index]][self._start[index] : self._stop[index]]
+        if not isinstance(index, slice):
+            g, a, b = self._where[index].tolist()
+            return self._segments[g][a:b]
+        if self._lists is None:
+            self._lists = tuple(column.tolist() for column in self._where.T)
+        segment, start, stop = self._lists
+        segments = self._segments
+        return [
+            segments[g][a:b]
+            for g, a, b in zip(segment[index], start[index], stop[index], strict=True)
+        ]
 
 
 @dataclass
@@ -367,9 +369,10 @@ def _collect_messages(scan: Scan, segments: list, chunks: dict[int, _Chunk], ver
                 )
             else:
                 rows, holes = located
-                rows = [rows] + [_walk(scan, records, a, b, offset) for a, b in holes]
-                rows = np.concatenate(rows)
-                rows = rows[np.argsort(rows[:, 4], kind="stable")]
+                walked = [_walk(scan, records, a, b, offset) for a, b in holes]
+                if any(len(w) for w in walked):  # messages between the indexed ones
+                    rows = np.concatenate([rows, *walked])
+                    rows = rows[np.argsort(rows[:, 4], kind="stable")]
         if rows is None:
             rows = _walk(scan, records, 0, len(records), offset)
         rows[:, 3] = number

@@ -82,6 +82,17 @@ def test_two_entries_for_one_message_are_a_bad_index(recorded):
     assert _messages(scan) == intact
 
 
+def test_a_message_missing_from_the_index_is_found_by_walking_the_gap(recorded):
+    intact = _messages(scan_mcap(recorded))
+    data = bytearray(recorded)
+    index = _message_indexes(recorded)[2]
+    (length,) = struct.unpack_from("<I", data, index + 2)
+    struct.pack_into("<I", data, index + 2, length - 16)  # the index forgets its last entry
+    scan = scan_mcap(bytes(data))
+    assert scan.damage == []
+    assert _messages(scan) == intact
+
+
 def test_located_rows_point_at_the_message_data(recorded):
     scan = scan_mcap(recorded)
     for messages in scan.messages.values():
