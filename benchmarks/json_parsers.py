@@ -1,12 +1,15 @@
 """JSON parsers side by side on one trial's messages: is the reader's decoding at the floor?
 
-Issues 6 and 8 miss their read targets by the cost of turning a recording's JSON messages
+The read targets of issues 6 and 8 hinge on the cost of turning a recording's JSON messages
 into columns. This benchmark takes every message of one 5-minute trial (the
 ``reader_bench.py`` files, written by the recorder) and times, per topic, in one process on
 one core:
 
-* ``reader``  — what the reader does: :func:`ratings._decode.decode_topic`, i.e. msgspec into
-  typed structs with the schema checks, then float columns;
+* ``reader``  — what the reader does: :func:`ratings._decode.decode_topic`, i.e. the compiled
+  decoder (:mod:`ratings._numeric_json`, the messages joined first) with its checks, else
+  msgspec;
+* ``structs`` — the reader with the compiled decoder switched off: msgspec into typed
+  structs with the schema checks, then float columns;
 * ``msgspec`` — ``msgspec.json.decode`` of every message into Python objects, no columns, no
   checks (a lower bound for any msgspec-based path);
 * ``pyarrow`` — ``pyarrow.json.read_json`` of the messages joined as newline-delimited JSON,
@@ -63,6 +66,7 @@ def _parsers() -> dict[str, Callable[[str, list[bytes]], Callable[[], object]]]:
     import msgspec
     import pyarrow.json as pa_json
 
+    from ratings import _decode
     from ratings._decode import decode_topic
     from ratings.topics import TOPICS as KNOWN
 
@@ -73,8 +77,19 @@ def _parsers() -> dict[str, Callable[[str, list[bytes]], Callable[[], object]]]:
         blob = b"\n".join(datas)
         return lambda: pa_json.read_json(io.BytesIO(blob), arrow_options)
 
+    def structs_parser(topic: str, datas: list[bytes]) -> Callable[[], object]:
+        def run() -> object:
+            compiled, _decode._numeric_columns = _decode._numeric_columns, lambda *_: None
+            try:
+                return decode_topic(KNOWN[topic], datas)
+            finally:
+                _decode._numeric_columns = compiled
+
+        return run
+
     parsers = {
         "reader": lambda topic, datas: lambda: decode_topic(KNOWN[topic], datas),
+        "structs": structs_parser,
         "msgspec": lambda topic, datas: lambda: list(map(decode, datas)),
         "pyarrow": arrow_parser,
     }

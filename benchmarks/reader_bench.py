@@ -4,7 +4,7 @@ Side by side, in the same run:
 
 * baseline — ``mcap.reader`` message iteration, per-message ``json.loads`` and fastjsonschema
   validation, ``pandas.json_normalize`` (measured on one trial, times 9);
-* the reader of an earlier revision (``--before``, default: the last one before the batched
+* the reader of an earlier revision (``--before``, default: the last one before the compiled
   decoder) and of this tree, each in a fresh process, alternating run by run so that load
   from other work on the machine hits both alike; per reader:
 
@@ -16,22 +16,13 @@ The earlier revision is exported with ``git archive`` into a temporary folder an
 on ``PYTHONPATH``. The trial files are generated once with the recorder
 (``benchmarks/_synthetic_trial.py``) into ``--dir`` and reused.
 
-``--json-fast-path`` instead measures, on one trial, the decoder of this tree against the
-floor of a proposed fast path for numeric topics (issue 6): every message of a batch joined
-(``bytes.join``), one ``bytes.translate`` skeleton with the numbers deleted compared to the
-template, one ``bytes.translate`` into a flat JSON array of the numbers, parsed by msgspec
-(``list[float]``) or by numpy (``numpy.fromstring``), then one float array. Every real fast
-path needs at least these steps (plus a proof that no number character sits in a key, and
-the bounds checks), so the floor shows whether such a path can be faster at all. The last
-column adds that proof: the count of every literal run between two numbers of the template
-(``bytes.count``; equal counts and skeletons prove that each run is intact, so number
-characters sit only in number slots) and the keys holding ``e`` replaced (they would stay in
-the flat text otherwise).
+The warm-up read in each fresh process (decoder construction and, for the compiled decoder,
+numba's one-time start, ~0.5 s) is not in the times; it is printed on its own row.
 
 Usage::
 
     .venv/bin/python benchmarks/reader_bench.py [--dir /tmp/cuelab-reader-bench] [--repeat 3]
-        [--before 27ba9b2] [--no-baseline] [--json-fast-path]
+        [--before 510d723] [--no-baseline]
 """
 
 from __future__ import annotations
@@ -50,7 +41,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(Path(__file__).parent))
 TRIALS = 9
-BEFORE = "27ba9b2"  # main before the batched decoder (reader-perf branch)
+BEFORE = "510d723"  # main before the compiled decoder of numeric topics
 MODES = ("one", "two", "analysis")
 
 
@@ -116,9 +107,12 @@ def _measure_main(paths: list[Path], mode: str) -> None:
     import ratings
     from ratings.reader import read_recording
 
-    read_recording(paths[0])  # imports, decoder construction
+    start = time.perf_counter()
+    read_recording(paths[0])  # decoder construction, numba's start (imports: before start)
+    warm_up = time.perf_counter() - start
     wall, cpu = measure(paths, mode)
-    print(json.dumps({"wall": wall, "cpu": cpu, "source": str(Path(ratings.__file__).parent)}))
+    source = str(Path(ratings.__file__).parent)
+    print(json.dumps({"wall": wall, "cpu": cpu, "warm_up": warm_up, "source": source}))
 
 
 def _export(revision: str, folder: Path) -> Path:
@@ -144,74 +138,6 @@ NUMBER_CHARS = b"0123456789.eE+-"
 NUMERIC_TOPICS = ("/vehicle/motion", "/sim/command", "/sim/cues")
 
 
-def json_fast_path(path: Path, repeat: int) -> None:
-    """Print, per numeric topic of one trial, the reader's decode time and the fast-path floor."""
-    import re
-
-    import msgspec
-    import numpy as np
-
-    from ratings._decode import BATCH, decode_topic
-    from ratings._mcap_scan import scan_mcap
-    from ratings.topics import TOPICS
-
-    scan = scan_mcap(path.read_bytes())
-    to_flat = bytes(c if c in NUMBER_CHARS else b","[0] if c in b",\n" else 32 for c in range(256))
-    parse_floats = msgspec.json.Decoder(list[float]).decode
-    number = re.compile(rb"-?[0-9][0-9.eE+-]*")  # numbers of canonical messages (keys: letters)
-    print(f"{path.name}: seconds per trial (best of {repeat}); ns per number in brackets")
-    print(
-        f"{'topic':18s}{'reader':>16}{'floor, msgspec':>18}{'floor, numpy':>18}{'+ key proof':>18}"
-    )
-    for channel_id, channel in scan.channels.items():
-        if channel.topic not in NUMERIC_TOPICS:
-            continue
-        topic, datas = TOPICS[channel.topic], scan.messages[channel_id].payloads()[:]
-        batches = [datas[k : k + BATCH] for k in range(0, len(datas), BATCH)]
-        skeleton = datas[0].translate(None, NUMBER_CHARS)
-        runs_between = set(number.split(datas[0] + b"\n" + datas[0])) - {b""}
-        e_keys = set(re.findall(rb'"[a-z_]*[eE][a-z_]*"', datas[0]))
-        flats = [b"[" + b",".join(number.findall(b"".join(batch))) + b"]" for batch in batches]
-        spaced = [flat[1:-1].replace(b",", b" ") for flat in flats]
-
-        def floor(parse, texts, proof=(), e_keys=(), skeleton=skeleton, batches=batches):
-            for batch, text in zip(batches, texts, strict=True):
-                joined = b"\n".join(batch)
-                assert joined.translate(None, NUMBER_CHARS) == b"\n".join([skeleton] * len(batch))
-                for run in proof:
-                    joined.count(run)
-                for key in e_keys:
-                    joined = joined.replace(key, b'""')
-                joined.translate(to_flat)  # flat text; parsed: the same built by regex, keys gone
-                np.asarray(parse(text), dtype=float)
-
-        runs = {
-            "reader": lambda topic=topic, datas=datas: decode_topic(topic, datas),
-            "msgspec": lambda floor=floor, flats=flats: floor(parse_floats, flats),
-            "numpy": lambda floor=floor, spaced=spaced: floor(
-                lambda text: np.fromstring(text, sep=" "), spaced
-            ),
-            "proof": lambda floor=floor, flats=flats, proof=runs_between, e_keys=e_keys: floor(
-                parse_floats, flats, proof, e_keys
-            ),
-        }
-        count = sum(len(number.findall(b"".join(batch))) for batch in batches)
-        cells = ""
-        for run in runs.values():
-            best = min(_seconds(run) for _ in range(repeat))
-            cells += f"{best:8.3f} ({best / count * 1e9:4.0f} ns)".rjust(18)
-        print(f"{channel.topic:18s}{cells[2:]}")
-    bits = np.random.default_rng(7).integers(0, 2**64, 2_000_000, np.uint64)
-    doubles = bits.view(float)[np.isfinite(bits.view(float))]  # subnormals, -0.0, 1e308, ...
-    text = msgspec.json.encode(doubles.tolist())
-    same = {
-        "msgspec": np.array(parse_floats(text)).view(np.uint64),
-        "numpy": np.fromstring(text[1:-1].replace(b",", b" "), sep=" ").view(np.uint64),
-    }
-    print(f"{len(doubles)} random doubles printed by msgspec and parsed back bit for bit:")
-    print(", ".join(f"{k} {np.array_equal(v, doubles.view(np.uint64))}" for k, v in same.items()))
-
-
 def _seconds(run) -> float:
     start = time.perf_counter()
     run()
@@ -225,17 +151,11 @@ def main() -> None:
     parser.add_argument("--repeat", type=int, default=3, help="best of N")
     parser.add_argument("--before", default=BEFORE, help="git revision of the earlier reader")
     parser.add_argument("--no-baseline", action="store_true", help="skip the slow baseline")
-    parser.add_argument(
-        "--json-fast-path", action="store_true", help="measure the floor of a JSON fast path"
-    )
     parser.add_argument("--measure", choices=MODES, help=argparse.SUPPRESS)
     args = parser.parse_args()
     paths = make_trials(args.dir, args.seconds)
     if args.measure:
         _measure_main(paths, args.measure)
-        return
-    if args.json_fast_path:
-        json_fast_path(paths[0], args.repeat)
         return
     from ratings.reader import read_recording
 
@@ -269,6 +189,8 @@ def main() -> None:
         print(f"{names[mode]:44s}{cells}")
     cells = "".join(f"{best[label, 'one']['cpu'] / TRIALS:14.3f}" for label in sources)
     print(f"{'  CPU s per trial (1 process)':44s}{cells}")
+    cells = "".join(f"{best[label, 'one']['warm_up']:14.2f}" for label in sources)
+    print(f"{'  first read in a process (not timed above)':44s}{cells}")
     print(f"load average after:  {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
 
 
