@@ -3,6 +3,9 @@
 import json
 import math
 import struct
+import subprocess
+import sys
+from pathlib import Path
 
 import msgspec
 import numpy as np
@@ -276,3 +279,21 @@ def test_recorder_diagnostics_with_spellings_and_nulls_give_msgspec_results():
     topic = TOPICS["/mca/diagnostics"]
     datas = [encode_message(topic, m) for t, m in trial_messages(2.0) if t == topic.name]
     _assert_same(decode_topic(topic, datas), _slow(topic, datas))
+
+
+def test_recording_does_not_load_numba(tmp_path):
+    script = (
+        "import sys\n"
+        "from ratings.recorder import Recorder\n"
+        "from ratings.metadata import TrialMetadata\n"
+        "from tests.ratings.trial_data import CALIBRATION, trial_messages\n"
+        f"with Recorder({str(tmp_path / 't.mcap')!r}, TrialMetadata(participant='P1'),\n"
+        "              knob_calibration=CALIBRATION) as rec:\n"
+        "    for topic, message in trial_messages(1.0):\n"
+        "        rec.write(topic, message)\n"
+        "print('numba' in sys.modules)\n"
+    )
+    root = Path(__file__).resolve().parents[2]
+    result = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
+                            cwd=root, timeout=120)
+    assert result.stdout.strip() == "False", result.stderr
