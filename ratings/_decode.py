@@ -34,6 +34,7 @@ import numpy as np
 import pandas as pd
 
 from mca_runtime.gc_pause import paused_gc
+from ratings._mcap_scan import Payloads
 from ratings.topics import NONFINITE_SPELLINGS, Column, Field, Topic
 
 __all__ = ["BATCH", "DecodedTopic", "check_message", "decode_topic"]
@@ -337,6 +338,9 @@ def decode_topic(topic: Topic, datas: Sequence[bytes]) -> DecodedTopic:
     DecodedTopic
         Columns of the messages that match the schema; indices and reasons of the others.
     """
+    numeric = _numeric_columns(topic, datas)
+    if numeric is not None:
+        return numeric
     with paused_gc():  # the decoded objects are freed before the collector runs again
         if topic.extra_fields:
             decoded, rows, errors = _decode_all(topic, datas[:])
@@ -353,6 +357,89 @@ def decode_topic(topic: Topic, datas: Sequence[bytes]) -> DecodedTopic:
         columns = {k: _take(v, ~drop) for k, v in columns.items()}
         nulls = {k: v[~drop] for k, v in nulls.items()}
     return DecodedTopic(columns, rows_array, errors, nulls)
+
+
+def _numeric_columns(topic: Topic, datas: Sequence) -> DecodedTopic | None:
+    """Decode by the compiled decoder (:mod:`ratings._numeric_json`), or None where it does not.
+
+    None for topics with other kinds of fields, and when any message is not in the template
+    layout or breaks a bound or integrality: then msgspec decodes the topic, with its
+    reasons per message. numba is imported here, on first use, so that writing a recording
+    does not load it.
+    """
+    from ratings._numeric_json import joined, layout_template, numeric_template
+
+    if len(datas) == 0:
+        return None
+    first = _first_object(datas[0]) if topic.extra_fields else None
+    if topic.extra_fields:
+        template = None if first is None else layout_template(first, ())
+    else:
+        template = numeric_template(topic)
+    if template is None:
+        return None
+    slots = template.decode(*(datas.located() if isinstance(datas, Payloads) else joined(datas)))
+    if slots is None:
+        return None
+    if topic.extra_fields:
+        columns = _layout_columns(topic, first, slots)
+        return None if columns is None else DecodedTopic(columns, np.arange(len(datas)))
+    columns: dict[str, Any] = {}
+    nulls: dict[str, np.ndarray] = {}
+    for k, column in enumerate(topic.columns):
+        leaf = column.field
+        columns[column.label] = slots.values[:, k]
+        if leaf.kind == "raw" or leaf.nullable:
+            nulls[column.label] = slots.nulls[:, k].copy()
+        if leaf.kind == "boolean":
+            columns[column.label] = slots.values[:, k] == 1.0
+        elif leaf.kind == "integer":
+            columns[column.label], reasons = _integers(column, slots.values[:, k], nulls)
+            if reasons:
+                return None
+    return DecodedTopic(columns, np.arange(len(datas), dtype=np.int64), [], nulls)
+
+
+def _first_object(data: Any) -> dict | None:
+    """Return the first message decoded if it is a JSON object (its layout is the template)."""
+    try:
+        decoded = msgspec.json.decode(data)
+    except msgspec.DecodeError:
+        return None
+    return decoded if isinstance(decoded, dict) else None
+
+
+def _layout_columns(topic: Topic, first: dict, slots: Any) -> dict[str, Any] | None:
+    """Columns of a topic with extra fields as :func:`_mapping_columns` builds them, or None.
+
+    None where msgspec's result would differ or report a bad message: a required field
+    missing or not a number within its bound, strings that all spell non-finite numbers
+    (msgspec's column would be floats).
+    """
+    declared = {c.path: c for c in topic.columns}
+    keys = list(first)
+    required = [c.path for c in topic.columns if c.field.required]
+    columns: dict[str, Any] = {}
+    for key in required + [k for k in keys if k not in required]:
+        if key not in keys:
+            return None
+        k = keys.index(key)
+        column = declared.get(key)
+        if k in slots.strings:
+            values = slots.strings[k]
+            if key in required or set(values) <= NONFINITE_SPELLINGS.keys():
+                return None
+        elif type(first[key]) is bool:
+            if key in required:
+                return None
+            values = (slots.values[:, k] == 1.0).tolist()
+        else:
+            values = slots.values[:, k]
+            low = column.field.minimum if key in required else None
+            if low is not None and (values < low).any():
+                return None
+        columns[column.label if column is not None else key] = values
+    return columns
 
 
 def _take(values: Any, keep: np.ndarray) -> Any:
