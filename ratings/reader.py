@@ -574,8 +574,7 @@ def _read_parallel(paths: Sequence[Path], processes: int, topics: tuple, full_va
         with ProcessPoolExecutor(processes - 1, mp_context=context) as pool:
             futures = {  # results come back through shared memory (ratings._handover)
                 k: pool.submit(run_packed, _read_quietly, paths[k], topics, full_validation)
-                for k in theirs
-            }
+                for k in theirs}
             if split:  # the other process decodes one half of the last file's topics
                 local, remote = _halves(topics)
                 part = pool.submit(run_packed, _read_part, paths[-1], remote, full_validation)
@@ -595,8 +594,7 @@ def _read_split(
 ) -> Recording:
     """Read a file, decoding the ``local`` topics here and taking the others from ``part``.
 
-    ``part`` is the future of :func:`_read_part` of the other topics in another process
-    (packed by :func:`ratings._handover.run_packed`).
+    ``part`` is the future of the packed :func:`_read_part` of the other topics elsewhere.
     """
     scan = _scan(path)
     done = _decode_part(path, scan, local, full_validation)
