@@ -47,7 +47,7 @@ def locate_messages(records, offset, channel, log, rows):
     previous_end = 0
     for k in range(offset.shape[0]):
         start = offset[k]
-        if start < previous_end or start + _MESSAGE_FIXED > size:
+        if start < previous_end or start > size - _MESSAGE_FIXED:  # (no overflow near 2**63)
             return False
         if records[start] != _MESSAGE:
             return False

@@ -56,6 +56,7 @@ def test_every_message_is_located_through_the_indexes(recorded):
         ("offset", 6 + 16 + 8, -3),  # second entry's offset into the previous message
         ("log time", 6, 1),  # first entry's log time
         ("channel", 0, 1),  # the index names another channel
+        ("offset", 6 + 8, None),  # 2**63 - 20: start + 31 must not wrap around
     ],
 )
 def test_an_index_that_does_not_fit_its_chunk_is_reported_and_the_chunk_walked(
@@ -65,7 +66,7 @@ def test_an_index_that_does_not_fit_its_chunk_is_reported_and_the_chunk_walked(
     data = bytearray(recorded)
     where = _message_indexes(recorded)[2] + at
     size = 2 if field == "channel" else 8
-    value = int.from_bytes(data[where : where + size], "little") + change
+    value = int.from_bytes(data[where : where + size], "little") + change if change else 2**63 - 20
     data[where : where + size] = value.to_bytes(size, "little")
     scan = scan_mcap(bytes(data))
     assert [d.kind for d in scan.damage] == ["bad_index"], field
@@ -91,6 +92,19 @@ def test_a_message_missing_from_the_index_is_found_by_walking_the_gap(recorded):
     scan = scan_mcap(bytes(data))
     assert scan.damage == []
     assert _messages(scan) == intact
+
+
+def test_a_missing_first_entry_keeps_the_messages_in_file_order(recorded):
+    intact = _messages(scan_mcap(recorded))
+    data = bytearray(recorded)
+    index = _message_indexes(recorded)[2]
+    (length,) = struct.unpack_from("<I", data, index + 2)
+    entries = index + 6
+    data[entries : entries + length - 16] = data[entries + 16 : entries + length]
+    struct.pack_into("<I", data, index + 2, length - 16)  # the index forgets its first entry
+    scan = scan_mcap(bytes(data))
+    assert scan.damage == []
+    assert _messages(scan) == intact  # the walked message sorted back into its place
 
 
 def test_located_rows_point_at_the_message_data(recorded):
