@@ -5,19 +5,26 @@ until the parent's result thread has read it all — which needs the parent's GI
 decoding — about 80 ms per trial (``benchmarks/reader_bench.py``). Instead the worker
 pickles the result with its large buffers out of band (pickle protocol 5) into one shared
 memory block and sends only the small rest; the parent copies the buffers out, unpickles
-and frees the block.
+and frees the block (or, after an error, :func:`discard_unpacked` frees it).
+
+Shared memory is used on POSIX systems only (a block outlives its creator's handle there)
+and only while ``/dev/shm`` has room for it with a margin (containers often give it
+64 MB); otherwise the value goes through the pipe as before.
 """
 
 from __future__ import annotations
 
+import os
 import pickle
-from collections.abc import Callable
+import shutil
+from collections.abc import Callable, Iterable
+from concurrent.futures import Future
 from multiprocessing import resource_tracker, shared_memory
 from typing import Any
 
 import numpy as np
 
-__all__ = ["Packed", "run_packed", "unpack"]
+__all__ = ["Packed", "discard_unpacked", "pack", "run_packed", "unpack"]
 
 Packed = tuple[bytes, str | None, list[int]]
 """The pickle without its buffers, the shared memory block's name and the buffer sizes."""
@@ -31,6 +38,8 @@ def pack(value: Any) -> Packed:
     sizes = [v.nbytes for v in views]
     if not sizes:
         return data, None, []
+    if not _room_for(sum(sizes)):
+        return pickle.dumps(value, protocol=5), None, []  # in band, through the pipe
     block = shared_memory.SharedMemory(create=True, size=max(sum(sizes), 1))
     # The parent frees the block: this process's resource tracker must not (Python < 3.13
     # registers every block it creates, and would unlink it again at exit, with a warning).
@@ -62,6 +71,32 @@ def unpack(packed: Packed) -> Any:
         block.close()
         block.unlink()
     return pickle.loads(data, buffers=copies)
+
+
+def _room_for(size: int) -> bool:
+    """Whether POSIX shared memory can take ``size`` more bytes, with a 64 MB margin."""
+    if os.name != "posix":
+        return False
+    try:
+        return shutil.disk_usage("/dev/shm").free >= 2 * size + 2**26
+    except OSError:  # no /dev/shm (e.g. macOS): use the pipe
+        return False
+
+
+def discard_unpacked(futures: Iterable[Future]) -> None:
+    """Free the blocks of finished futures of :func:`run_packed` that were never unpacked."""
+    for future in futures:
+        if not future.done() or future.cancelled() or future.exception() is not None:
+            continue
+        _, name, _ = future.result()
+        if name is None:
+            continue
+        try:
+            block = shared_memory.SharedMemory(name=name)
+        except FileNotFoundError:
+            continue
+        block.close()
+        block.unlink()
 
 
 def run_packed(function: Callable[..., Any], *args: Any) -> Packed:

@@ -50,7 +50,7 @@ from ratings._checks import (
     validate_fully,
 )
 from ratings._decode import DecodedTopic, decode_topic
-from ratings._handover import run_packed, unpack
+from ratings._handover import discard_unpacked, run_packed, unpack
 from ratings._mcap_scan import Scan, scan_mcap
 from ratings.exceptions import (
     MetadataError,
@@ -569,23 +569,29 @@ def _read_parallel(paths: Sequence[Path], processes: int, topics: tuple, full_va
     mine = list(range(0, whole, processes))
     theirs = [k for k in range(whole) if k % processes]
     results: dict[int, Recording] = {}
+    waiting: list = []  # futures whose results (in shared memory) are not unpacked yet
     gc.freeze()  # forked children must not touch (and so copy) the parent's objects in a GC pass
     try:
         with ProcessPoolExecutor(processes - 1, mp_context=context) as pool:
             futures = {  # results come back through shared memory (ratings._handover)
                 k: pool.submit(run_packed, _read_quietly, paths[k], topics, full_validation)
                 for k in theirs}
+            waiting.extend(futures.values())
             if split:  # the other process decodes one half of the last file's topics
                 local, remote = _halves(topics)
                 part = pool.submit(run_packed, _read_part, paths[-1], remote, full_validation)
+                waiting.append(part)
             for k in mine:
                 results[k] = _read_quietly(paths[k], topics, full_validation)
             if split:
                 results[whole] = _read_split(paths[-1], topics, local, full_validation, part)
+                waiting.remove(part)
             for k, future in futures.items():
                 results[k] = unpack(future.result())
+                waiting.remove(future)
     finally:
         gc.unfreeze()
+        discard_unpacked(waiting)  # after an error: the pool has finished, free their blocks
     return [results[k] for k in range(len(paths))]
 
 

@@ -7,8 +7,15 @@ from pathlib import Path
 
 import numpy as np
 import pandas as pd
+import pytest
 
+from ratings import _handover as handover
 from ratings._handover import pack, unpack
+from ratings.exceptions import RecordingFormatError
+from ratings.metadata import TrialMetadata
+from ratings.reader import read_trials
+from ratings.recorder import Recorder
+from tests.ratings.trial_data import CALIBRATION, trial_messages
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -59,3 +66,28 @@ def test_worker_results_arrive_without_resource_tracker_warnings():
     )
     assert result.stdout.strip() == "ok", result.stderr
     assert "resource_tracker" not in result.stderr and "leaked" not in result.stderr
+
+
+def _blocks() -> set[str]:
+    return {p.name for p in Path("/dev/shm").glob("psm_*")}
+
+
+def test_without_room_in_shared_memory_the_value_goes_in_band(monkeypatch):
+    monkeypatch.setattr(handover, "_room_for", lambda size: False)
+    value = {"a": np.arange(100_000.0)}
+    data, name, sizes = pack(value)
+    assert name is None and sizes == [] and len(data) > 800_000
+    assert np.array_equal(unpack((data, name, sizes))["a"], value["a"])
+
+
+def test_a_failed_read_in_the_parent_frees_the_worker_s_block(tmp_path):
+    good = tmp_path / "good.mcap"
+    with Recorder(good, TrialMetadata(participant="P1"), knob_calibration=CALIBRATION) as rec:
+        for topic, message in trial_messages(2.0):
+            rec.write(topic, message)
+    bad = tmp_path / "bad.mcap"
+    bad.write_text("not a recording")
+    before = _blocks()
+    with pytest.raises(RecordingFormatError):
+        read_trials([bad, good], processes=2)  # the parent reads bad, the worker good
+    assert _blocks() == before
