@@ -2,6 +2,7 @@
 
 import json
 import math
+import re
 import struct
 import subprocess
 import sys
@@ -164,6 +165,14 @@ MUTATIONS = [
     lambda d: d.replace(b'"in_limits":true', b'"in_limits":True', 1),
     lambda d: d.replace(b'"section":', b'"section":1.5,"s2":', 1),
     lambda d: d.replace(b'"seq":', b'"seq":-1,"q":', 1),
+    # same layout, a value the slot must not take:
+    lambda d: re.sub(rb'"value":[-0-9.eE+]+', b'"value":10.5', d, count=1),  # above maximum
+    lambda d: re.sub(rb'"t":[-0-9.eE+]+', b'"t":-0.5', d, count=1),  # below minimum
+    lambda d: re.sub(rb'"section":[0-9]+', b'"section":5.5', d, count=1),  # not integral
+    lambda d: re.sub(rb'"t":[-0-9.eE+]+', b'"t":1.7976931348623159e308', d, count=1),  # inf
+    lambda d: re.sub(rb'\[[-0-9.eE+]+', b"[null", d, count=1),  # null, not nullable
+    lambda d: re.sub(rb'\[[-0-9.eE+]+', b'["NaN"', d, count=1),  # a spelling, not raw
+    lambda d: d + b"}",  # text after the message's end
 ]
 
 
@@ -253,6 +262,7 @@ DIAGNOSTICS_MUTATIONS = [
     lambda d: d.replace(b',"iterations":', b',"extra":0,"iterations":'),  # another layout
     lambda d: d.replace(b'"converged":', b'"converged":0,"c":'),
     lambda d: b'{"step_ms":1.0,' + d[1:].replace(b',"step_ms":', b',"s":'),  # key order
+    lambda d: re.sub(rb'"step_ms":[-0-9.eE+]+', b'"step_ms":true', d),  # required: a number
 ]
 
 
@@ -272,6 +282,15 @@ def test_a_string_slot_of_only_spellings_is_msgspec_s_float_column():
     datas = [d.replace(b'"solved"', b'"Infinity"') for d in _diagnostics()]
     slow = _slow(topic, datas)
     assert slow.columns["status"].tolist() == [math.inf] * 40
+    _assert_same(decode_topic(topic, datas), slow)
+
+
+def test_a_required_field_of_booleans_is_left_to_msgspec():
+    topic = TOPICS["/mca/diagnostics"]
+    datas = [re.sub(rb'"step_ms":[-0-9.eE+]+', b'"step_ms":true', d) for d in _diagnostics()]
+    assert _decode._numeric_columns(topic, datas) is None
+    slow = _slow(topic, datas)
+    assert len(slow.errors) == 40  # msgspec: step_ms must be a number
     _assert_same(decode_topic(topic, datas), slow)
 
 
