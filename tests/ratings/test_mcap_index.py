@@ -83,28 +83,19 @@ def test_two_entries_for_one_message_are_a_bad_index(recorded):
     assert _messages(scan) == intact
 
 
-def test_a_message_missing_from_the_index_is_found_by_walking_the_gap(recorded):
-    intact = _messages(scan_mcap(recorded))
-    data = bytearray(recorded)
-    index = _message_indexes(recorded)[2]
-    (length,) = struct.unpack_from("<I", data, index + 2)
-    struct.pack_into("<I", data, index + 2, length - 16)  # the index forgets its last entry
-    scan = scan_mcap(bytes(data))
-    assert scan.damage == []
-    assert _messages(scan) == intact
-
-
-def test_a_missing_first_entry_keeps_the_messages_in_file_order(recorded):
+@pytest.mark.parametrize("which", ["last", "first"])  # first: walked, then sorted into place
+def test_a_message_missing_from_the_index_is_found_by_walking_the_gap(recorded, which):
     intact = _messages(scan_mcap(recorded))
     data = bytearray(recorded)
     index = _message_indexes(recorded)[2]
     (length,) = struct.unpack_from("<I", data, index + 2)
     entries = index + 6
-    data[entries : entries + length - 16] = data[entries + 16 : entries + length]
-    struct.pack_into("<I", data, index + 2, length - 16)  # the index forgets its first entry
+    if which == "first":
+        data[entries : entries + length - 16] = data[entries + 16 : entries + length]
+    struct.pack_into("<I", data, index + 2, length - 16)  # the index forgets one entry
     scan = scan_mcap(bytes(data))
     assert scan.damage == []
-    assert _messages(scan) == intact  # the walked message sorted back into its place
+    assert _messages(scan) == intact  # in file order
 
 
 def test_located_rows_point_at_the_message_data(recorded):
