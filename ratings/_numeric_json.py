@@ -403,6 +403,7 @@ class NumericTemplate:
         starts, stops : numpy.ndarray
             int64 offsets of every message in ``data``.
         """
+        data = np.ascontiguousarray(data, dtype=np.uint8)  # _load8 reads 8 bytes at once
         shape = (len(starts), len(self._kinds))
         bits, flags = np.empty(shape, dtype=np.int64), np.empty(shape, dtype=np.uint8)
         declined = _decode(data, starts, stops, self._literals, self._literal_starts,

@@ -316,3 +316,13 @@ def test_recording_does_not_load_numba(tmp_path):
     result = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
                             cwd=root, timeout=120)
     assert result.stdout.strip() == "False", result.stderr
+
+
+def test_a_strided_buffer_decodes_like_a_contiguous_one():
+    topic = TOPICS["/sim/cues"]
+    data, starts, stops = joined(_messages("/sim/cues", n=20))
+    doubled = np.repeat(data, 2)[::2]  # the same bytes, not contiguous
+    assert not doubled.flags.c_contiguous
+    template = numeric_template(topic)
+    assert np.array_equal(template.decode(doubled, starts, stops).values,
+                          template.decode(data, starts, stops).values)
