@@ -8,6 +8,10 @@ numpy then checks integrality of integer fields. A bad message is named by its i
 msgspec's reason (field path included). Deviations from a JSON-Schema validator, all
 stricter: numbers must be finite doubles (``1e999`` is rejected).
 
+Topics of fixed layout (and diagnostics, in their first message's layout) are first offered
+to the compiled decoder (:mod:`ratings._numeric_json`, via :func:`_numeric_columns`); it
+gives the same columns bit for bit or declines, and then everything below applies.
+
 Speed (``benchmarks/reader_bench.py``): messages are decoded in batches of :data:`BATCH`
 and each batch is turned into columns at once, so only one batch's Python objects are alive
 at a time (their memory is reused instead of growing to a whole topic's millions of floats).
@@ -371,19 +375,17 @@ def _numeric_columns(topic: Topic, datas: Sequence) -> DecodedTopic | None:
 
     if len(datas) == 0:
         return None
-    first = _first_object(datas[0]) if topic.extra_fields else None
+    located = datas.located if isinstance(datas, Payloads) else lambda: joined(datas)
     if topic.extra_fields:
-        template = None if first is None else layout_template(first, ())
-    else:
-        template = numeric_template(topic)
-    if template is None:
-        return None
-    slots = template.decode(*(datas.located() if isinstance(datas, Payloads) else joined(datas)))
+        first = _first_object(datas[0])
+        template = None if first is None else layout_template(first)
+        slots = None if template is None else template.decode(*located())
+        columns = None if slots is None else _layout_columns(topic, first, slots)
+        return None if columns is None else DecodedTopic(columns, np.arange(len(datas)))
+    template = numeric_template(topic)
+    slots = None if template is None else template.decode(*located())
     if slots is None:
         return None
-    if topic.extra_fields:
-        columns = _layout_columns(topic, first, slots)
-        return None if columns is None else DecodedTopic(columns, np.arange(len(datas)))
     columns: dict[str, Any] = {}
     nulls: dict[str, np.ndarray] = {}
     for k, column in enumerate(topic.columns):

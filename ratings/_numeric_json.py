@@ -510,11 +510,12 @@ def numeric_template(topic: Topic) -> NumericTemplate | None:
     return _TEMPLATES[topic.name]
 
 
-def layout_template(message: dict[str, Any], bounds: Sequence) -> NumericTemplate | None:
+def layout_template(message: dict[str, Any]) -> NumericTemplate | None:
     """Return the template of messages laid out as ``message`` (decoded JSON), else None.
 
     For topics with extra fields, whose layout is known only from a message. Numbers
-    (including integers), booleans and strings are slots; None for any other value.
+    (including integers), booleans and strings are slots, without bounds (the caller checks
+    the declared ones); None for any other value.
     """
     pieces, kinds, text = [], [], b"{"
     for i, (key, value) in enumerate(message.items()):
@@ -528,7 +529,7 @@ def layout_template(message: dict[str, Any], bounds: Sequence) -> NumericTemplat
             return None
         pieces.append(text + (b"," if i else b"") + msgspec.json.encode(key) + b":")
         text = b""
-    return NumericTemplate([*pieces, b"}"], kinds, bounds) if kinds else None
+    return NumericTemplate([*pieces, b"}"], kinds, [(None, None)] * len(kinds)) if kinds else None
 
 
 def joined(datas: Sequence[bytes]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
