@@ -236,12 +236,15 @@ def validate_fully(
 
 
 def check_summary(scan: Scan, problems: ProblemLog) -> None:
-    """Compare the message counts of the summary (if any) with the messages read."""
+    """Compare the message counts of the summary (if any) with the messages read.
+
+    Channels whose chunks were skipped (not read) are not compared.
+    """
     if scan.statistics is None:
         return
     for channel_id, count in scan.statistics.channel_message_counts.items():
         channel = scan.channels.get(channel_id)
-        if channel is None:
+        if channel is None or channel_id in scan.unread_channels:
             continue
         read = len(scan.messages[channel_id]) if channel_id in scan.messages else 0
         if read != count:

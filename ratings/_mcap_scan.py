@@ -8,6 +8,12 @@ time, and that message records and other records tile the chunk exactly), and sl
 Chunks without a usable index are walked record by record. Rare records (schemas, channels,
 metadata, attachments, statistics) are parsed with ``mcap.records``.
 
+A chunk whose message indexes name only channels of ``skip_topics`` (known from the summary)
+is left compressed and unchecked: its messages are not read (:attr:`Scan.unread_channels`).
+Recordings keep the simulator topics in chunks of their own (``Topic.chunk_group``), so a
+reader of the trial topics skips three quarters of the bytes. Without a summary (a file cut
+by a crash) the channels are not known up front and every chunk is read.
+
 Damage never raises: it is collected as :class:`Damage` entries (byte offset and what), and
 the scan continues with the next record where the record framing is intact, or stops at a
 torn record at the end of the file (a crash), noting how many bytes and which time span were
@@ -18,7 +24,7 @@ from __future__ import annotations
 
 import struct
 import zlib
-from collections.abc import Sequence
+from collections.abc import Collection, Sequence
 from dataclasses import dataclass, field
 from io import BytesIO
 from typing import Any
@@ -171,6 +177,8 @@ class Scan:
     data_end: bool = False
     footer: bool = False
     chunk_count: int = 0
+    unread_channels: set[int] = field(default_factory=set)
+    """Channels with messages in chunks that were skipped (``skip_topics``)."""
 
 
 @dataclass
@@ -189,8 +197,17 @@ def _parse(reader: Any, content: memoryview) -> Any:
     return reader(ReadDataStream(BytesIO(content)))
 
 
-def scan_mcap(data: bytes, verify_crc: bool = True) -> Scan:
+def scan_mcap(data: bytes, verify_crc: bool = True, skip_topics: Collection[str] = ()) -> Scan:
     """Scan MCAP bytes; return what is readable and the damage found.
+
+    Parameters
+    ----------
+    data : bytes
+        The file.
+    verify_crc : bool
+        Check the CRC of every decompressed chunk.
+    skip_topics : collection of str
+        Topics that need not be read: chunks holding only these are not decompressed.
 
     Raises
     ------
@@ -270,7 +287,8 @@ def scan_mcap(data: bytes, verify_crc: bool = True) -> Scan:
             )
         pos = end
     scan.chunk_count = len(chunks)
-    _collect_messages(scan, segments, {c.offset: c for c in chunks}, verify_crc)
+    skip = {i for i, channel in scan.channels.items() if channel.topic in skip_topics}
+    _collect_messages(scan, segments, {c.offset: c for c in chunks}, verify_crc, skip)
     return scan
 
 
@@ -334,13 +352,21 @@ def _decompress(chunk: _Chunk, verify_crc: bool, zstd: zstandard.ZstdDecompresso
     return records
 
 
-def _collect_messages(scan: Scan, segments: list, chunks: dict[int, _Chunk], verify_crc: bool):
-    """Decompress each segment and locate its message records (while it is in cache)."""
+def _collect_messages(scan: Scan, segments: list, chunks: dict[int, _Chunk], verify_crc: bool,
+                      skip: set[int]):
+    """Decompress each segment and locate its message records (while it is in cache).
+
+    Chunks indexed as holding only channels of ``skip`` are left out.
+    """
     buffers: list[bytes] = []
     found: list[np.ndarray] = []  # rows: channel, sequence, log time, segment, start, stop
     zstd = zstandard.ZstdDecompressor()  # one per scan: not to be shared between threads
     for number, (offset, records, chunked) in enumerate(segments):
         chunk = chunks.get(offset) if chunked else None
+        if chunk is not None and chunk.indexes and skip.issuperset(c for c, _ in chunk.indexes):
+            scan.unread_channels.update(c for c, entries in chunk.indexes if len(entries))
+            buffers.append(b"")
+            continue
         if chunk is not None:
             try:
                 records = _decompress(chunk, verify_crc, zstd)

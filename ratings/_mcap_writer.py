@@ -11,7 +11,12 @@ metadata indexes, summary offsets, footer), byte for byte at the same zstd level
 * :meth:`McapWriter.add_messages` takes a run of messages of one channel at once: their
   31-byte record headers are built with numpy and the JSON payloads sliced from one joined
   buffer, so the cost per message is a few list operations;
-* message indexes are packed with numpy when the chunk is written.
+* message indexes are packed with numpy when the chunk is written;
+* channels may be put in *chunk groups* (``register_channel(..., chunk_group=...)``): each
+  group has its own open chunk, so a chunk holds the messages of one group only and a reader
+  of some topics decompresses only their group's chunks. :meth:`McapWriter.flush` writes the
+  open chunk of every group, in the order the groups were first used. With one group (the
+  default) the file is the official writer's.
 
 Rare records (header, schema, channel, metadata, attachment, chunk, indexes, statistics,
 summary offsets, footer) are serialised by ``mcap.records``. Chunks are zstd-compressed at
@@ -24,6 +29,7 @@ from __future__ import annotations
 import struct
 import zlib
 from array import array
+from collections.abc import Hashable
 from typing import IO, Any
 
 import numpy as np
@@ -73,6 +79,29 @@ class _ChannelIndex:
         return _INDEX_HEAD.pack(Opcode.MESSAGE_INDEX, 6 + len(body), channel_id, len(body)) + body
 
 
+class _OpenChunk:
+    """The records of one chunk group's open chunk, with their message indexes and times."""
+
+    def __init__(self) -> None:
+        self.pieces: list[Any] = []
+        self.size = 0  # [bytes] of records
+        self.messages = 0
+        self.times = (0, 0)  # first and last log time [ns]
+        self.indexes: dict[int, _ChannelIndex] = {}
+
+    def index(self, channel_id: int) -> _ChannelIndex:
+        index = self.indexes.get(channel_id)
+        if index is None:
+            index = self.indexes[channel_id] = _ChannelIndex()
+        return index
+
+    def note_times(self, n: int, first: int, last: int) -> None:
+        if self.messages == 0:
+            self.times = (first, last)
+        self.times = (min(self.times[0], first), max(self.times[1], last))
+        self.messages += n
+
+
 class McapWriter:
     """Write an MCAP file: chunked, zstd, all indexes, statistics, summary offsets, CRCs.
 
@@ -102,7 +131,9 @@ class McapWriter:
         self._counts = {"message": 0, "attachment": 0, "metadata": 0, "chunk": 0}
         self._start_time = 0
         self._end_time = 0
-        self._reset_chunk()
+        self._open: dict[Hashable, _OpenChunk] = {}  # per chunk group, in order of first use
+        self._group_of: dict[int, Hashable] = {}  # channel id -> chunk group
+        self._schema_groups: dict[int, set[Hashable]] = {}  # groups holding a schema record
 
     # -- records outside chunks ---------------------------------------------------------
 
@@ -112,21 +143,33 @@ class McapWriter:
         Header(profile, library).write(self._builder)
         self._write_builder()
 
-    def register_schema(self, name: str, encoding: str, data: bytes) -> int:
-        """Register a schema (written into the next chunk); return its id (1, 2, …)."""
+    def register_schema(self, name: str, encoding: str, data: bytes,
+                        chunk_group: Hashable = None) -> int:
+        """Register a schema (written into the group's next chunk); return its id (1, 2, …)."""
         schema = Schema(id=len(self._schemas) + 1, data=data, encoding=encoding, name=name)
         self._schemas.append(schema)
-        self._chunk_record(schema)
+        self._schema_groups[schema.id] = {chunk_group}
+        self._chunk_record(chunk_group, schema)
         return schema.id
 
     def register_channel(self, topic: str, message_encoding: str, schema_id: int,
-                         metadata: dict[str, str]) -> int:
-        """Register a channel (written into the next chunk); return its id (1, 2, …)."""
+                         metadata: dict[str, str], chunk_group: Hashable = None) -> int:
+        """Register a channel (written into its group's next chunk); return its id (1, 2, …).
+
+        Its messages go into the chunks of ``chunk_group``. The schema record is repeated in
+        that group's chunk if the schema was registered in another group (MCAP allows
+        identical repeats), so each group's chunks are complete on their own.
+        """
         channel = Channel(id=len(self._channels) + 1, topic=topic,
                           message_encoding=message_encoding, schema_id=schema_id,
                           metadata=metadata)
         self._channels.append(channel)
-        self._chunk_record(channel)
+        self._group_of[channel.id] = chunk_group
+        groups = self._schema_groups.get(schema_id)
+        if groups is not None and chunk_group not in groups:
+            groups.add(chunk_group)
+            self._chunk_record(chunk_group, self._schemas[schema_id - 1])
+        self._chunk_record(chunk_group, channel)
         return channel.id
 
     def add_metadata(self, name: str, data: dict[str, str]) -> None:
@@ -156,20 +199,23 @@ class McapWriter:
 
     def add_message(self, channel_id: int, log_time: int, data: bytes, publish_time: int,
                     sequence: int) -> None:
-        """Add one message to the open chunk."""
+        """Add one message to the open chunk of its channel's group."""
+        group = self._group_of.get(channel_id)
+        chunk = self._chunk(group)
         self._note_times(channel_id, 1, log_time, log_time)
-        index = self._index(channel_id)
+        chunk.note_times(1, log_time, log_time)
+        index = chunk.index(channel_id)
         index.log_times.append(log_time)
-        index.offsets.append(self._chunk_bytes)
+        index.offsets.append(chunk.size)
         head = _HEAD_STRUCT.pack(Opcode.MESSAGE, 22 + len(data), channel_id, sequence,
                                  log_time, publish_time)
-        self._pieces += (head, data)
-        self._chunk_bytes += _HEAD_SIZE + len(data)
-        self._maybe_finish_chunk()
+        chunk.pieces += (head, data)
+        chunk.size += _HEAD_SIZE + len(data)
+        self._maybe_finish_chunk(group)
 
     def add_messages(self, channel_id: int, log_times: np.ndarray, payloads: Any,
                      ends: np.ndarray, sequences: np.ndarray) -> None:
-        """Add a run of messages of one channel to the open chunk (publish time = log time).
+        """Add a run of messages of one channel to its group's open chunk (publish = log time).
 
         Parameters
         ----------
@@ -196,29 +242,33 @@ class McapWriter:
         heads["publish"] = log_times
         sizes = lengths + _HEAD_SIZE
         records = np.cumsum(sizes)
-        index = self._index(channel_id)
+        group = self._group_of.get(channel_id)
+        chunk = self._chunk(group)
+        index = chunk.index(channel_id)
         index.log_times.frombytes(log_times.astype("<u8").tobytes())
-        index.offsets.frombytes((records - sizes + self._chunk_bytes).astype("<u8").tobytes())
-        self._note_times(channel_id, n, int(log_times.min()), int(log_times.max()))
+        index.offsets.frombytes((records - sizes + chunk.size).astype("<u8").tobytes())
+        first, last = int(log_times.min()), int(log_times.max())
+        self._note_times(channel_id, n, first, last)
+        chunk.note_times(n, first, last)
         head_bytes = memoryview(heads.tobytes())
         body = memoryview(payloads)
         starts = (ends - lengths).tolist()
         pieces: list[Any] = [None] * (2 * n)
         pieces[::2] = [head_bytes[i:i + _HEAD_SIZE] for i in range(0, n * _HEAD_SIZE, _HEAD_SIZE)]
         pieces[1::2] = [body[a:b] for a, b in zip(starts, ends.tolist(), strict=True)]
-        self._pieces += pieces
-        self._chunk_bytes += int(records[-1])
-        self._maybe_finish_chunk()
+        chunk.pieces += pieces
+        chunk.size += int(records[-1])
+        self._maybe_finish_chunk(group)
 
     def flush(self) -> None:
-        """Write the open chunk (if it has messages) and flush the stream (no fsync)."""
-        self._finish_chunk()
+        """Write every group's open chunk (if it has messages); flush the stream (no fsync)."""
+        self._finish_chunks()
         self._write_builder()
         self._stream.flush()
 
     def finish(self) -> None:
-        """Write the last chunk, the data end, the summary and the footer (stream stays open)."""
-        self._finish_chunk()
+        """Write the last chunks, the data end, the summary and the footer (stream stays open)."""
+        self._finish_chunks()
         DataEnd(0).write(self._builder)
         self._write_builder()
         summary_start = self._stream.tell()
@@ -252,26 +302,20 @@ class McapWriter:
 
     # -- internals --------------------------------------------------------------------------
 
-    def _reset_chunk(self) -> None:
-        self._pieces: list[Any] = []
-        self._chunk_bytes = 0
-        self._chunk_messages = 0
-        self._chunk_times = (0, 0)
-        self._chunk_index: dict[int, _ChannelIndex] = {}
+    def _chunk(self, group: Hashable) -> _OpenChunk:
+        chunk = self._open.get(group)
+        if chunk is None:
+            chunk = self._open[group] = _OpenChunk()
+        return chunk
 
-    def _chunk_record(self, record: Schema | Channel) -> None:
+    def _chunk_record(self, group: Hashable, record: Schema | Channel) -> None:
         builder = RecordBuilder()
         record.write(builder)
         data = builder.end()
-        self._pieces.append(data)
-        self._chunk_bytes += len(data)
-        self._maybe_finish_chunk()
-
-    def _index(self, channel_id: int) -> _ChannelIndex:
-        index = self._chunk_index.get(channel_id)
-        if index is None:
-            index = self._chunk_index[channel_id] = _ChannelIndex()
-        return index
+        chunk = self._chunk(group)
+        chunk.pieces.append(data)
+        chunk.size += len(data)
+        self._maybe_finish_chunk(group)
 
     def _note_times(self, channel_id: int, n: int, first: int, last: int) -> None:
         if self._counts["message"] == 0:
@@ -280,22 +324,23 @@ class McapWriter:
         self._end_time = max(self._end_time, last)
         self._counts["message"] += n
         self._message_counts[channel_id] = self._message_counts.get(channel_id, 0) + n
-        if self._chunk_messages == 0:
-            self._chunk_times = (first, last)
-        self._chunk_times = (min(self._chunk_times[0], first), max(self._chunk_times[1], last))
-        self._chunk_messages += n
 
-    def _maybe_finish_chunk(self) -> None:
-        if self._chunk_bytes > self._chunk_size:
-            self._finish_chunk()
+    def _maybe_finish_chunk(self, group: Hashable) -> None:
+        if self._open[group].size > self._chunk_size:
+            self._finish_chunk(group)
 
-    def _finish_chunk(self) -> None:
-        if self._chunk_messages == 0:
+    def _finish_chunks(self) -> None:
+        for group in self._open:
+            self._finish_chunk(group)
+
+    def _finish_chunk(self, group: Hashable) -> None:
+        open_chunk = self._open[group]
+        if open_chunk.messages == 0:
             return
         self._counts["chunk"] += 1
-        data = b"".join(self._pieces)
+        data = b"".join(open_chunk.pieces)
         compressed = self._compressor.compress(data)
-        start, end = self._chunk_times
+        start, end = open_chunk.times
         chunk = Chunk(compression="zstd", data=compressed, message_start_time=start,
                       message_end_time=end, uncompressed_crc=zlib.crc32(data),
                       uncompressed_size=len(data))
@@ -308,7 +353,7 @@ class McapWriter:
         index_records = []
         offsets: dict[int, int] = {}
         position = 0
-        for channel_id, index in self._chunk_index.items():
+        for channel_id, index in open_chunk.indexes.items():
             offsets[channel_id] = index_offset + position
             record = index.record(channel_id)
             index_records.append(record)
@@ -319,7 +364,7 @@ class McapWriter:
             chunk_length=chunk_length, message_index_offsets=offsets,
             message_index_length=position, compression="zstd",
             compressed_size=len(compressed), uncompressed_size=len(data)))
-        self._reset_chunk()
+        self._open[group] = _OpenChunk()
 
     def _write_builder(self) -> None:
         self._stream.write(self._builder.end())

@@ -262,11 +262,12 @@ def read_recording(
     return recording
 
 
-def _scan(path: Path) -> Scan:
+def _scan(path: Path, selected: tuple[str, ...]) -> Scan:
+    """Scan the file; chunks holding only format topics not ``selected`` stay compressed."""
     if not path.is_file():
         raise RecordingNotFoundError(f"{path}: recording not found")
     try:
-        return scan_mcap(path.read_bytes())
+        return scan_mcap(path.read_bytes(), skip_topics=set(TOPICS) - set(selected))
     except RecordingFormatError as error:
         raise RecordingFormatError(f"{path}: {error}") from None
 
@@ -279,7 +280,7 @@ def _read(
     scan: Scan | None = None,
 ) -> Recording:
     """Read a recording (``scan``: of it, if done); the channels in ``done`` are decoded."""
-    scan = scan if scan is not None else _scan(path)
+    scan = scan if scan is not None else _scan(path, selected)
     problems = ProblemLog(str(path))
     loss = _damage(scan, problems)
     frames, channel_metadata, other, stats = _topics(
@@ -507,7 +508,7 @@ def _read_quietly(path: Path, topics: tuple[str, ...], full_validation: bool) ->
 
 def _read_part(path: Path, topics: tuple[str, ...], full_validation: bool) -> dict:
     """Decode and check the channels of ``topics`` only; return the results by channel id."""
-    return _decode_part(path, _scan(path), topics, full_validation)
+    return _decode_part(path, _scan(path, topics), topics, full_validation)
 
 
 def _decode_part(path: Path, scan: Scan, topics: tuple[str, ...], full_validation: bool) -> dict:
@@ -602,6 +603,6 @@ def _read_split(
 
     ``part`` is the future of the packed :func:`_read_part` of the other topics elsewhere.
     """
-    scan = _scan(path)
+    scan = _scan(path, topics)
     done = _decode_part(path, scan, local, full_validation)
     return _read(path, topics, full_validation, done | unpack(part.result()), scan)

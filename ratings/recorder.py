@@ -2,7 +2,9 @@
 
 The :class:`Recorder` writes every message as it arrives into zstd-compressed MCAP chunks that
 hold at most ``chunk_seconds`` (1 s) of simulation time: when a message's time enters the next
-second, the open chunk is written (``mcap.writer.Writer.flush``) and the file is ``fsync``-ed.
+second, the open chunks are written (``McapWriter.flush``) and the file is ``fsync``-ed. There
+is one open chunk per chunk group (``Topic.chunk_group``): the trial topics and the simulator
+topics go into chunks of their own, so the analysis decompresses only a quarter of the file.
 A process killed with SIGKILL therefore loses at most the last second of data;
 ``ratings.reader`` recovers everything before it with a warning. Post-hoc and section ratings
 (entered by hand, irreplaceable) are made durable immediately. The file is written under its
@@ -212,10 +214,12 @@ class Recorder:
         for topic in TOPICS.values():
             schema = json_schema(topic)
             schema_id = sink.writer.register_schema(
-                topic.schema_name, SchemaEncoding.JSONSchema, _json_bytes(schema)
+                topic.schema_name, SchemaEncoding.JSONSchema, _json_bytes(schema),
+                chunk_group=topic.chunk_group,
             )
             self._channels[topic.name] = sink.writer.register_channel(
-                topic.name, MessageEncoding.JSON, schema_id, self._channel_metadata(topic)
+                topic.name, MessageEncoding.JSON, schema_id, self._channel_metadata(topic),
+                chunk_group=topic.chunk_group,
             )
         sink.writer.add_metadata(
             TRIAL_RECORD, self.metadata.to_record() | {"format_version": FORMAT_VERSION}

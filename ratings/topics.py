@@ -192,6 +192,11 @@ class Topic:
         Nominal sample rate [Hz]; None for topics written as things happen.
     extra_fields : bool
         Additional scalar fields are allowed (``/mca/diagnostics``).
+    chunk_group : str
+        Topics of one group share MCAP chunks, and a chunk holds one group only: ``trial``
+        (vehicle motion, cues, ratings, events: what the analysis reads) or ``simulator``
+        (command, actuators, diagnostics: 75 % of a trial's bytes), so that a reader of the
+        trial topics decompresses only their chunks.
     """
 
     name: str
@@ -200,6 +205,7 @@ class Topic:
     fields: tuple[Field, ...]
     rate_hz: float | None = None
     extra_fields: bool = False
+    chunk_group: str = "trial"
 
     @cached_property
     def columns(self) -> tuple[Column, ...]:
@@ -313,6 +319,7 @@ COMMAND = Topic(
         ),
     ),
     rate_hz=100.0,
+    chunk_group="simulator",
 )
 
 CUES = Topic(
@@ -338,6 +345,7 @@ ACTUATORS = Topic(
         Field("in_limits", "boolean", "Every actuator and DoF within its limits at this sample"),
     ),
     rate_hz=100.0,
+    chunk_group="simulator",
 )
 
 CONTINUOUS = Topic(
@@ -441,6 +449,7 @@ DIAGNOSTICS = Topic(
     ),
     rate_hz=100.0,
     extra_fields=True,
+    chunk_group="simulator",
 )
 
 TOPICS: dict[str, Topic] = {

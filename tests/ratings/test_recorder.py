@@ -18,6 +18,7 @@ from ratings.metadata import Attachment, TrialMetadata
 from ratings.reader import read_recording
 from ratings.recorder import Recorder
 from ratings.run_recording import record_run
+from ratings.topics import TOPICS
 from tests.ratings.killed_child import kill_while_recording
 from tests.ratings.roundtrip import assert_round_trip
 from tests.ratings.trial_data import CALIBRATION, trial_messages
@@ -199,9 +200,16 @@ def test_record_run_writes_a_computed_run_in_time_order(tmp_path):
         recording.array("/mca/diagnostics", "step_ms"), [d["step_ms"] for d in diagnostics]
     )
     assert recording["/trial/events"]["kind"].tolist() == ["section_enter", "supervision_stop"]
-    with open(path, "rb") as stream:  # file order is time order
-        times = [m.log_time for _, _, m in make_reader(stream).iter_messages(log_time_order=False)]
-    assert times == sorted(times)
+    with open(path, "rb") as stream:  # file order is time order within each topic
+        by_topic: dict[str, list[int]] = {}
+        for _, channel, message in make_reader(stream).iter_messages(log_time_order=False):
+            by_topic.setdefault(channel.topic, []).append(message.log_time)
+    assert all(times == sorted(times) for times in by_topic.values()) and len(by_topic) == 6
+    with open(path, "rb") as stream:  # every chunk holds the topics of one chunk group
+        summary = make_reader(stream).get_summary()
+    groups = [{TOPICS[summary.channels[c].topic].chunk_group for c in index.message_index_offsets}
+              for index in summary.chunk_indexes]
+    assert sorted(g for (g,) in groups) == ["simulator"] * 3 + ["trial"] * 3  # 2.5 s: 3 seconds
     with pytest.raises(MessageError, match=r"cues.f: expected shape \(250, 3\)"):
         record_run(
             tmp_path / "bad.mcap",
