@@ -232,12 +232,16 @@ def read_trial(path: str | Path) -> TrialData:
     ValueError
         The recording has no vehicle motion or no cues.
     """
+    from ratings.exceptions import RecordingNotFoundError
     from ratings.reader import read_recording
 
     path = Path(path)
+    if not path.is_file():
+        raise RecordingNotFoundError(f"{path}: recording not found")
     status = path.stat()
-    digest = hashlib.sha256(path.read_bytes()).hexdigest()
-    recording = read_recording(path, topics=ANALYSIS_TOPICS, warn=False)
+    content = path.read_bytes()
+    digest = hashlib.sha256(content).hexdigest()
+    recording = read_recording(path, topics=ANALYSIS_TOPICS, warn=False, content=content)
     return TrialData(path=str(path), sha256=digest, size=status.st_size,
                      mtime_ns=status.st_mtime_ns, **derive(recording))
 

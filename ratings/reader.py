@@ -230,6 +230,7 @@ def read_recording(
     topics: Iterable[str] | None = None,
     full_validation: bool = False,
     warn: bool = True,
+    content: bytes | None = None,
 ) -> Recording:
     """Read a trial recording (also an unfinished or damaged one).
 
@@ -244,6 +245,9 @@ def read_recording(
         slower, used by ``cuelab recording check``).
     warn : bool
         Emit a :class:`RecoveredRecordingWarning` when data was lost.
+    content : bytes, optional
+        The file's bytes, when the caller has read them already (e.g. to hash them); the
+        file is not read again.
 
     Returns
     -------
@@ -256,18 +260,22 @@ def read_recording(
     RecordingFormatError
         The file is not MCAP, or nothing in it is recoverable.
     """
-    recording = _read(Path(path), _selection(topics), full_validation, {})
+    path, selected = Path(path), _selection(topics)
+    scan = None if content is None else _scan(path, selected, content)
+    recording = _read(path, selected, full_validation, {}, scan)
     if warn:
         _warn_recovered(recording)
     return recording
 
 
-def _scan(path: Path, selected: tuple[str, ...]) -> Scan:
-    """Scan the file; chunks holding only format topics not ``selected`` stay compressed."""
-    if not path.is_file():
-        raise RecordingNotFoundError(f"{path}: recording not found")
+def _scan(path: Path, selected: tuple[str, ...], content: bytes | None = None) -> Scan:
+    """Scan the file, or its ``content``; chunks of unselected format topics stay compressed."""
+    if content is None:
+        if not path.is_file():
+            raise RecordingNotFoundError(f"{path}: recording not found")
+        content = path.read_bytes()
     try:
-        return scan_mcap(path.read_bytes(), skip_topics=set(TOPICS) - set(selected))
+        return scan_mcap(content, skip_topics=set(TOPICS) - set(selected))
     except RecordingFormatError as error:
         raise RecordingFormatError(f"{path}: {error}") from None
 
