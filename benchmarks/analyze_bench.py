@@ -3,12 +3,16 @@
 The study folder is built once (``tests/analysis/planted_study.py``: study.db through the
 Study API, recordings through ``ratings.recorder.Recorder`` with every topic at 100 Hz — vehicle
 motion, command, cues, actuators, diagnostics, knob — as a computed run plus ratings has them,
-~28 MB per trial) into ``--dir`` and reused. Side by side:
+~18-20 MB per trial) into ``--dir`` and reused; the revision that built it is kept in the
+stamp file and printed, with the chunk layout of its recordings. Side by side:
 
 * baseline — ``ratings.reader.read_trials`` of the 270 recordings with 2 processes, analysis
   topics only (what the analysis must read at least) and, with ``--all-topics``, all topics;
 * ``cuelab analyze`` cold — the analysis cache ``DIR/.cache/analysis`` removed first, so
-  every recording is read, hashed and derived;
+  every recording is read, hashed and derived; ``--repeat`` times, alternating with
+* with ``--before REV``: REV's ``cuelab analyze`` cold on a study built by REV's recorder
+  (``--before-dir``, default ``DIR-REV``; built once, ~10 min), and this tree's on that study
+  (recordings of the earlier layout);
 * ``cuelab analyze`` warm — the cache of the cold run reused (recordings unchanged).
 
 Each ``cuelab analyze`` runs as its own process (interpreter start and imports included) and
@@ -18,7 +22,8 @@ machine is shared.
 Usage::
 
     .venv/bin/python benchmarks/analyze_bench.py [--dir /tmp/cuelab-analyze-bench]
-        [--participants 30] [--seconds 300] [--all-topics]
+        [--participants 30] [--seconds 300] [--all-topics] [--before REV [--before-dir D]]
+        [--repeat 2]
 """
 
 from __future__ import annotations
@@ -29,7 +34,10 @@ import re
 import shutil
 import subprocess
 import sys
+import tarfile
+import tempfile
 import time
+from io import BytesIO
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -37,10 +45,22 @@ sys.path.insert(0, str(ROOT))
 
 from analysis._trial_data import ANALYSIS_TOPICS  # noqa: E402
 from ratings.reader import read_trials  # noqa: E402
-from tests.analysis.planted_study import OPEN_LOOP_PROTOCOL, build_planted_study  # noqa: E402
+
+_BUILD = """
+import sys
+from pathlib import Path
+from tests.analysis.planted_study import OPEN_LOOP_PROTOCOL, build_planted_study
+study, participants, seconds = Path(sys.argv[1]), int(sys.argv[2]), float(sys.argv[3])
+build_planted_study(study, participants=[f"P{k + 1:02d}" for k in range(participants)],
+                    seconds=seconds, processes=2, full_topics=True,
+                    protocol_text=OPEN_LOOP_PROTOCOL, dropout=None, missing=None,
+                    corrected=None)
+"""
 
 
-def build(folder: Path, participants: int, seconds: float) -> Path:
+def build(folder: Path, participants: int, seconds: float, source: Path = ROOT,
+          revision: str | None = None) -> Path:
+    """Build the study in ``folder`` (once) with the recorder of the tree at ``source``."""
     study = folder / "study"
     stamp = folder / f"built-{participants}x{seconds:g}s"
     if stamp.is_file():
@@ -48,24 +68,63 @@ def build(folder: Path, participants: int, seconds: float) -> Path:
     shutil.rmtree(folder, ignore_errors=True)
     folder.mkdir(parents=True)
     print(f"building {participants} participants x 9 trials x {seconds:g} s into {study} "
-          "(once; takes minutes) ...", file=sys.stderr)
+          f"with the recorder in {source} (once; takes minutes) ...", file=sys.stderr)
     start = time.perf_counter()
-    ids = [f"P{k + 1:02d}" for k in range(participants)]
-    build_planted_study(study, participants=ids, seconds=seconds, processes=2,
-                        full_topics=True, protocol_text=OPEN_LOOP_PROTOCOL, dropout=None,
-                        missing=None, corrected=None)
-    stamp.write_text(f"{time.perf_counter() - start:.0f} s\n")
+    subprocess.run([sys.executable, "-c", _BUILD, str(study), str(participants), str(seconds)],
+                   cwd=source, env=dict(os.environ, PYTHONPATH=str(source)), check=True)
+    stamp.write_text(f"{time.perf_counter() - start:.0f} s\n"
+                     f"revision {revision or _revision(ROOT)}\n")
     return study
 
 
-def analyze(study: Path, out: Path) -> tuple[float, str]:
+def _revision(tree: Path) -> str:
+    result = subprocess.run(["git", "-C", str(tree), "rev-parse", "--short", "HEAD"],
+                            capture_output=True, text=True)
+    dirty = subprocess.run(["git", "-C", str(tree), "status", "--porcelain"],
+                           capture_output=True, text=True).stdout.strip()
+    return (result.stdout.strip() or "unknown") + (" (uncommitted changes)" if dirty else "")
+
+
+def describe(folder: Path, files: list[Path]) -> str:
+    """Who built the study, and the chunk layout of its first recording."""
+    from mcap.reader import make_reader
+
+    from ratings.topics import TOPICS
+
+    stamp = next(folder.glob("built-*")).read_text().split("\n")
+    built_by = next((line for line in stamp if line.startswith("revision")), "revision unknown")
+    with open(files[0], "rb") as stream:
+        summary = make_reader(stream).get_summary()
+    groups = [{TOPICS[summary.channels[c].topic].chunk_group if summary.channels[c].topic in
+               TOPICS else "other" for c in index.message_index_offsets}
+              for index in summary.chunk_indexes]
+    single = sum(len(g) == 1 for g in groups)
+    return (f"{folder}: built by {built_by}; first recording: {len(groups)} chunks, "
+            f"{single} of them holding one chunk group only")
+
+
+def analyze(study: Path, out: Path, source: Path = ROOT) -> tuple[float, str]:
+    """Run ``cuelab analyze`` of the tree at ``source`` as a process; wall time and its split."""
     start = time.perf_counter()
-    result = subprocess.run([str(ROOT / ".venv" / "bin" / "cuelab"), "analyze", str(study),
+    result = subprocess.run([sys.executable, "-m", "cuelab", "analyze", str(study),
                              "--out", str(out), "--quiet"], capture_output=True, text=True,
-                            check=True)
+                            check=True, cwd="/", env=dict(os.environ, PYTHONPATH=str(source)))
     wall = time.perf_counter() - start
     split = re.search(r"time: (.*)", result.stderr)
     return wall, split.group(1) if split else result.stderr.strip()
+
+
+def _export(revision: str, folder: Path) -> Path:
+    archive = subprocess.run(["git", "-C", str(ROOT), "archive", revision],
+                             capture_output=True, check=True).stdout
+    with tarfile.open(fileobj=BytesIO(archive)) as tar:
+        tar.extractall(folder, filter="data")
+    return folder
+
+
+def _recordings(study: Path) -> list[Path]:
+    files = sorted((study / "recordings").glob("*/*.mcap"))
+    return [f for f in files if f.stat().st_size > 1000]  # not the training stand-ins
 
 
 def main() -> None:
@@ -75,12 +134,17 @@ def main() -> None:
     parser.add_argument("--seconds", type=float, default=300.0)
     parser.add_argument("--all-topics", action="store_true",
                         help="also time read_trials of every topic (baseline)")
+    parser.add_argument("--before", help="git revision to compare with (its recorder, its "
+                        "cuelab analyze)")
+    parser.add_argument("--before-dir", type=Path,
+                        help="study folder built by --before's recorder (default DIR-REV)")
+    parser.add_argument("--repeat", type=int, default=2, help="cold runs of each (default 2)")
     args = parser.parse_args()
     study = build(args.dir, args.participants, args.seconds)
-    files = sorted((study / "recordings").glob("*/*.mcap"))
-    files = [f for f in files if f.stat().st_size > 1000]  # not the training stand-ins
+    files = _recordings(study)
     size = sum(f.stat().st_size for f in files) / 1e9
     print(f"{len(files)} recordings, {size:.2f} GB; load average {os.getloadavg()[0]:.1f}")
+    print(describe(args.dir, files))
     rows = []
     for label, topics in (("read_trials, analysis topics", ANALYSIS_TOPICS),
                           *((("read_trials, all topics", None),) if args.all_topics else ())):
@@ -90,10 +154,23 @@ def main() -> None:
             read_trials(files[k:k + 18], processes=2, topics=topics)
         rows.append((f"baseline {label}", time.perf_counter() - start,
                      f"parent CPU {time.process_time() - cpu:.1f} s"))
-    shutil.rmtree(study / ".cache", ignore_errors=True)
-    out = args.dir / "report"
-    rows.append(("cuelab analyze, cold (no cache)", *analyze(study, out)))
-    rows.append(("cuelab analyze, warm (cache)", *analyze(study, out)))
+    with tempfile.TemporaryDirectory(prefix="cuelab-analyze-before-") as folder:
+        configs = [("this tree, its recordings", ROOT, study)]
+        if args.before:
+            source = _export(args.before, Path(folder))
+            before_dir = args.before_dir or Path(f"{args.dir}-{args.before}")
+            before_study = build(before_dir, args.participants, args.seconds, source,
+                                 args.before)
+            print(describe(before_dir, _recordings(before_study)))
+            configs += [(f"{args.before}, its recordings", source, before_study),
+                        (f"this tree, {args.before}'s recordings", ROOT, before_study)]
+        for repeat in range(args.repeat):
+            for label, source, folder_study in configs:
+                shutil.rmtree(folder_study / ".cache", ignore_errors=True)
+                wall, split = analyze(folder_study, args.dir / "report", source)
+                rows.append((f"cuelab analyze cold #{repeat + 1}: {label}", wall,
+                             f"{split}; load {os.getloadavg()[0]:.1f}"))
+    rows.append(("cuelab analyze, warm (cache): this tree", *analyze(study, args.dir / "report")))
     print(f"load average {os.getloadavg()[0]:.1f}")
     width = max(len(r[0]) for r in rows)
     for label, wall, detail in rows:
