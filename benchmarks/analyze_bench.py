@@ -9,7 +9,8 @@ stamp file and printed, with the chunk layout of its recordings. Side by side:
 * baseline — ``ratings.reader.read_trials`` of the 270 recordings with 2 processes, analysis
   topics only (what the analysis must read at least) and, with ``--all-topics``, all topics;
 * ``cuelab analyze`` cold — the analysis cache ``DIR/.cache/analysis`` removed first, so
-  every recording is read, hashed and derived; ``--repeat`` times, alternating with
+  every recording is read, hashed and derived (numba's one-time compile done before, not
+  timed); ``--repeat`` times, alternating with
 * with ``--before REV``: REV's ``cuelab analyze`` cold on a study built by REV's recorder
   (``--before-dir``, default ``DIR-REV``; built once, ~10 min), and this tree's on that study
   (recordings of the earlier layout);
@@ -122,6 +123,13 @@ def _export(revision: str, folder: Path) -> Path:
     return folder
 
 
+def _warm_up(source: Path, recording: Path) -> None:
+    """Read one recording with the tree at ``source`` (numba's one-time compile, not timed)."""
+    code = "import sys; from analysis._trial_data import read_trial; read_trial(sys.argv[1])"
+    subprocess.run([sys.executable, "-c", code, str(recording)], cwd="/",
+                   env=dict(os.environ, PYTHONPATH=str(source)), check=True)
+
+
 def _recordings(study: Path) -> list[Path]:
     files = sorted((study / "recordings").glob("*/*.mcap"))
     return [f for f in files if f.stat().st_size > 1000]  # not the training stand-ins
@@ -164,6 +172,8 @@ def main() -> None:
             print(describe(before_dir, _recordings(before_study)))
             configs += [(f"{args.before}, its recordings", source, before_study),
                         (f"this tree, {args.before}'s recordings", ROOT, before_study)]
+        for source in {source for _, source, _ in configs}:  # numba compiles into __pycache__
+            _warm_up(source, files[0])
         for repeat in range(args.repeat):
             for label, source, folder_study in configs:
                 shutil.rmtree(folder_study / ".cache", ignore_errors=True)
