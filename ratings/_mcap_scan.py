@@ -43,6 +43,7 @@ MAGIC = b"\x89MCAP0\r\n"
 _RECORD = struct.Struct("<BQ")
 _CHUNK_HEAD = struct.Struct("<QQQII")  # start, end, uncompressed size, crc, compression length
 _MESSAGE_HEAD = struct.Struct("<HIQQ")  # channel, sequence, log time, publish time
+_INDEX_HEAD = struct.Struct("<HI")  # message index: channel, byte length of the entries
 _MESSAGE_FIXED = 9 + _MESSAGE_HEAD.size  # opcode + length + fixed message fields = 31 bytes
 
 @dataclass
@@ -190,7 +191,8 @@ class _Chunk:
     crc: int
     compression: str
     payload: memoryview
-    indexes: list[tuple[int, np.ndarray]] = field(default_factory=list)
+    indexes: list[tuple[int, int, int]] = field(default_factory=list)
+    """Its message index records: channel, file offset of the entries, number of entries."""
 
 
 def _parse(reader: Any, content: memoryview) -> Any:
@@ -246,10 +248,10 @@ def scan_mcap(data: bytes, verify_crc: bool = True, skip_topics: Collection[str]
                 segments.append((pos, current.payload, True))
             elif op == Opcode.MESSAGE_INDEX:
                 if current is not None:
-                    (channel,) = struct.unpack_from("<H", content, 0)
-                    (count,) = struct.unpack_from("<I", content, 2)
-                    entries = np.frombuffer(content, "<u8", count // 8, 6).reshape(-1, 2)
-                    current.indexes.append((channel, entries))
+                    channel, count = _INDEX_HEAD.unpack_from(content, 0)
+                    if count % 16 or 6 + count > length:
+                        raise ValueError(f"{count} bytes of entries in a {length}-byte record")
+                    current.indexes.append((channel, body + 6, count // 16))
             elif op == Opcode.MESSAGE:
                 segments.append((pos, view[pos:end], False))
             elif op == Opcode.SCHEMA:
@@ -288,7 +290,7 @@ def scan_mcap(data: bytes, verify_crc: bool = True, skip_topics: Collection[str]
         pos = end
     scan.chunk_count = len(chunks)
     skip = {i for i, channel in scan.channels.items() if channel.topic in skip_topics}
-    _collect_messages(scan, segments, {c.offset: c for c in chunks}, verify_crc, skip)
+    _collect_messages(scan, data, segments, {c.offset: c for c in chunks}, verify_crc, skip)
     return scan
 
 
@@ -352,19 +354,22 @@ def _decompress(chunk: _Chunk, verify_crc: bool, zstd: zstandard.ZstdDecompresso
     return records
 
 
-def _collect_messages(scan: Scan, segments: list, chunks: dict[int, _Chunk], verify_crc: bool,
-                      skip: set[int]):
-    """Decompress each segment and locate its message records (while it is in cache).
+def _collect_messages(scan: Scan, data: bytes, segments: list, chunks: dict[int, _Chunk],
+                      verify_crc: bool, skip: set[int]):
+    """Decompress each segment, then locate the message records of all of them.
 
-    Chunks indexed as holding only channels of ``skip`` are left out.
+    Chunks indexed as holding only channels of ``skip`` are left out. Chunks with a message
+    index are located in one pass over all of them (:func:`_indexed`); other segments are
+    walked record by record.
     """
     buffers: list[bytes] = []
     found: list[np.ndarray] = []  # rows: channel, sequence, log time, segment, start, stop
+    indexed: list[tuple[int, _Chunk]] = []  # (segment number, chunk)
     zstd = zstandard.ZstdDecompressor()  # one per scan: not to be shared between threads
     for number, (offset, records, chunked) in enumerate(segments):
         chunk = chunks.get(offset) if chunked else None
-        if chunk is not None and chunk.indexes and skip.issuperset(c for c, _ in chunk.indexes):
-            scan.unread_channels.update(c for c, entries in chunk.indexes if len(entries))
+        if chunk is not None and chunk.indexes and skip.issuperset(c for c, _, _ in chunk.indexes):
+            scan.unread_channels.update(c for c, _, n in chunk.indexes if n)
             buffers.append(b"")
             continue
         if chunk is not None:
@@ -384,27 +389,20 @@ def _collect_messages(scan: Scan, segments: list, chunks: dict[int, _Chunk], ver
         else:
             records = bytes(records)
         buffers.append(records)
-        rows = None
         if chunk is not None and chunk.indexes and records:
-            located = _indexed(records, chunk.indexes)
-            if located is None:
-                scan.damage.append(
-                    Damage(
-                        "bad_index", offset, "message index does not match the chunk; chunk walked"
-                    )
-                )
-            else:
-                rows, holes = located
-                walked = [_walk(scan, records, a, b, offset) for a, b in holes]
-                if any(len(w) for w in walked):  # messages between the indexed ones
-                    rows = np.concatenate([rows, *walked])
-                    rows = rows[np.argsort(rows[:, 4], kind="stable")]
-        if rows is None:
+            indexed.append((number, chunk))
+        else:
             rows = _walk(scan, records, 0, len(records), offset)
-        rows[:, 3] = number
-        found.append(rows)
-    rows = np.concatenate(found) if found else np.empty((0, 6), np.int64)
+            rows[:, 3] = number
+            found.append(rows)
     segments = Segments(buffers)
+    located, walked = _indexed(scan, data, segments, indexed)
+    found += walked
+    if any(len(rows) for rows in found):  # messages outside the located ones: into file order
+        rows = np.concatenate([located, *found])
+        rows = rows[np.lexsort((rows[:, 4], rows[:, 3]))]
+    else:
+        rows = located
     for channel in np.unique(rows[:, 0]).tolist():
         mine = rows[rows[:, 0] == channel]
         scan.messages[channel] = ChannelMessages(
@@ -412,29 +410,52 @@ def _collect_messages(scan: Scan, segments: list, chunks: dict[int, _Chunk], ver
         )
 
 
-def _indexed(records: bytes, indexes: list[tuple[int, np.ndarray]]):
-    """Locate messages with the chunk's message indexes; None if they do not match it.
+def _indexed(scan: Scan, data: bytes, segments: Segments, indexed: list[tuple[int, _Chunk]]):
+    """Locate the messages of the ``indexed`` chunks with their message indexes.
 
-    Returns the message rows (channel, sequence, log time, 0, start, stop) and the byte
-    ranges between messages (schemas, channels, ...), which are walked record by record.
+    Returns the located rows (channel, sequence, log time, segment, start, stop; in file
+    order) and the rows found by walking: chunks whose index does not match them (reported as
+    ``bad_index``), and byte ranges between indexed messages (schemas, channels, ...).
     numba is imported here, on first use, so that writing a recording does not load it.
     """
-    from ratings._mcap_index import locate_messages
+    from ratings._mcap_index import gather_entries, locate_messages
 
-    offset = np.concatenate([entries[:, 1] for _, entries in indexes]).astype(np.int64)
-    channel = np.concatenate([np.full(len(entries), ch, np.int64) for ch, entries in indexes])
-    log = np.concatenate([entries[:, 0] for _, entries in indexes]).astype(np.int64)
-    order = np.argsort(offset, kind="stable")
-    offset, channel, log = offset[order], channel[order], log[order]
-    rows = np.empty((len(offset), 6), dtype=np.int64)
-    data = np.frombuffer(records, dtype=np.uint8)
-    if not len(offset) or not locate_messages(data, offset, channel, log, rows):
-        return None
-    size = len(records)
-    previous_end = np.concatenate([[0], rows[:, 5]])
-    next_start = np.concatenate([offset, [size]])
-    gaps = np.flatnonzero(next_start > previous_end)
-    return rows, list(zip(previous_end[gaps].tolist(), next_start[gaps].tolist(), strict=True))
+    if not indexed:
+        return np.empty((0, 6), np.int64), []
+    arena, offsets = segments.arena()
+    numbers = np.array([number for number, _ in indexed], np.int64)
+    sizes = np.array([len(segments[number]) for number in numbers.tolist()], np.int64)
+    records = np.array([r for _, chunk in indexed for r in chunk.indexes], np.int64)
+    counts = records[:, 2]
+    offset, log = np.empty((2, int(counts.sum())), np.int64)
+    gather_entries(np.frombuffer(data, np.uint8), records[:, 1], counts, offset, log)
+    channel = np.repeat(records[:, 0], counts)
+    records_per_chunk = np.array([len(chunk.indexes) for _, chunk in indexed], np.int64)
+    per_chunk = np.add.reduceat(counts, np.cumsum(records_per_chunk) - records_per_chunk)
+    first = np.r_[0, np.cumsum(per_chunk)]
+    rows = np.empty((len(offset), 6), np.int64)
+    bad = np.zeros(len(indexed), bool)
+    holes = np.empty((len(offset) + len(indexed), 3), np.int64)
+    n_holes = locate_messages(arena, offsets[numbers], sizes, numbers, first, offset, channel,
+                              log, rows, bad, holes)
+    walked = []
+    if bad.any():
+        rows = rows[~np.repeat(bad, per_chunk)]
+    for j in np.flatnonzero(bad).tolist():
+        number, chunk = indexed[j]
+        scan.damage.append(Damage("bad_index", chunk.offset,
+                                  "message index does not match the chunk; chunk walked"))
+        walked.append(_numbered(_walk(scan, segments[number], 0, int(sizes[j]), chunk.offset),
+                                number))
+    for j, a, b in holes[:n_holes].tolist():
+        number, chunk = indexed[j]
+        walked.append(_numbered(_walk(scan, segments[number], a, b, chunk.offset), number))
+    return rows, walked
+
+
+def _numbered(rows: np.ndarray, number: int) -> np.ndarray:
+    rows[:, 3] = number
+    return rows
 
 
 def _walk(scan: Scan, blob: bytes, start: int, stop: int, file_offset: int) -> np.ndarray:
