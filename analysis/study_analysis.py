@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 
 import pandas as pd
 
+from analysis._background import Background
 from analysis.load import StudyData
 from analysis.omi_report import omi_pmi_correlation, omi_rms
 from analysis.planted import planted_checks
@@ -135,14 +136,17 @@ def _analyze(data: StudyData, options: AnalysisOptions, bar) -> StudyAnalysis:
     reliability = assess_reliability(data, options.overrides)
     step("reliability")
     included = _included(data, reliability)
-    valid = validity(data, included)
-    step("validity")
-    tests = condition_tests(data, included, options.alpha)
-    step("tests")
-    rms = omi_rms(data, options.reference)
-    pmi = omi_pmi_correlation(data, included)
-    step("OMI")
-    fits = fit_study_models(data, included, n_max=options.n_max, offset=options.offset)
+    # the rating model (the longest step) is fitted in a forked child meanwhile
+    with Background(fit_study_models, data, included, n_max=options.n_max,
+                    offset=options.offset) as rating_model:
+        valid = validity(data, included)
+        step("validity")
+        tests = condition_tests(data, included, options.alpha)
+        step("tests")
+        rms = omi_rms(data, options.reference)
+        pmi = omi_pmi_correlation(data, included)
+        step("OMI")
+        fits = rating_model.result()
     step("rating model")
     checks = planted_checks(data, reliability, tests, fits, included)
     step("checks")
