@@ -327,16 +327,31 @@ class McapWriter:
 
     def _maybe_finish_chunk(self, group: Hashable) -> None:
         if self._open[group].size > self._chunk_size:
-            self._finish_chunk(group)
+            self._write_chunks([group])
 
     def _finish_chunks(self) -> None:
-        for group in self._open:
-            self._finish_chunk(group)
+        self._write_chunks(list(self._open))
 
-    def _finish_chunk(self, group: Hashable) -> None:
-        open_chunk = self._open[group]
-        if open_chunk.messages == 0:
-            return
+    def _write_chunks(self, groups: list[Hashable]) -> None:
+        """Write the open chunks of ``groups`` (those with messages) in one write call.
+
+        All of them are compressed first, so that a process killed meanwhile leaves none of
+        them in the file rather than one group's second without the other's.
+        """
+        self._write_builder()
+        position = self._stream.tell()
+        pieces = []
+        for group in groups:
+            if self._open[group].messages:
+                records = self._chunk_records(self._open[group], position)
+                self._open[group] = _OpenChunk()  # (same key: the groups keep their order)
+                pieces.append(records)
+                position += len(records)
+        if pieces:
+            self._stream.write(b"".join(pieces))
+
+    def _chunk_records(self, open_chunk: _OpenChunk, position: int) -> bytes:
+        """Return the chunk record and its message indexes, to be written at ``position``."""
         self._counts["chunk"] += 1
         data = b"".join(open_chunk.pieces)
         compressed = self._compressor.compress(data)
@@ -344,27 +359,24 @@ class McapWriter:
         chunk = Chunk(compression="zstd", data=compressed, message_start_time=start,
                       message_end_time=end, uncompressed_crc=zlib.crc32(data),
                       uncompressed_size=len(data))
-        self._write_builder()
-        chunk_offset = self._stream.tell()
-        chunk.write(self._builder)
-        chunk_length = self._builder.count
-        self._write_builder()
-        index_offset = self._stream.tell()
+        builder = RecordBuilder()
+        chunk.write(builder)
+        chunk_record = builder.end()
+        index_offset = position + len(chunk_record)
         index_records = []
         offsets: dict[int, int] = {}
-        position = 0
+        length = 0
         for channel_id, index in open_chunk.indexes.items():
-            offsets[channel_id] = index_offset + position
+            offsets[channel_id] = index_offset + length
             record = index.record(channel_id)
             index_records.append(record)
-            position += len(record)
-        self._stream.write(b"".join(index_records))
+            length += len(record)
         self._chunk_indexes.append(ChunkIndex(
-            message_start_time=start, message_end_time=end, chunk_start_offset=chunk_offset,
-            chunk_length=chunk_length, message_index_offsets=offsets,
-            message_index_length=position, compression="zstd",
+            message_start_time=start, message_end_time=end, chunk_start_offset=position,
+            chunk_length=len(chunk_record), message_index_offsets=offsets,
+            message_index_length=length, compression="zstd",
             compressed_size=len(compressed), uncompressed_size=len(data)))
-        self._open[group] = _OpenChunk()
+        return b"".join([chunk_record, *index_records])
 
     def _write_builder(self) -> None:
         self._stream.write(self._builder.end())

@@ -62,6 +62,34 @@ def test_each_chunk_holds_one_group_and_every_record_precedes_its_use():
     )
 
 
+class _CountingStream(io.BytesIO):
+    writes = 0
+
+    def write(self, data):
+        self.writes += 1
+        return super().write(data)
+
+
+def test_a_flush_writes_the_chunks_of_all_groups_in_one_call():
+    stream = _CountingStream()
+    writer = McapWriter(stream)
+    writer.start("", "test")
+    schema = writer.register_schema("s.S", "jsonschema", b"{}")
+    for name, group in (("/a", "a"), ("/b", "b"), ("/c", "c")):
+        writer.register_channel(name, "json", schema, {}, chunk_group=group)
+    for channel in (1, 2, 3):
+        writer.add_message(channel, 5, b'{"t":0}', 5, 0)
+    writer.flush()  # one call: a kill cannot fall between the groups' chunks
+    before = stream.writes
+    for channel in (1, 2, 3):
+        writer.add_message(channel, 10**9, b'{"t":1}', 10**9, 1)
+    writer.flush()
+    assert stream.writes - before == 1
+    writer.finish()
+    summary = make_reader(io.BytesIO(stream.getvalue())).get_summary()
+    assert [sorted(ix.message_index_offsets) for ix in summary.chunk_indexes] == [[1], [2], [3]] * 2
+
+
 @pytest.fixture(scope="module")
 def recorded(tmp_path_factory):
     path = tmp_path_factory.mktemp("groups") / "trial.mcap"

@@ -103,12 +103,18 @@ def test_sigkill_at_random_instants_then_resume_completes_each_trial_exactly_onc
                     warnings.simplefilter("ignore", RecoveredRecordingWarning)
                     partial = read_recording(path)   # recoverable up to its last chunk
                 assert partial.metadata.trial_index == index
-                # whole seconds of every 100 Hz topic, exactly the drive's first samples
+                # whole seconds of every 100 Hz topic, exactly the drive's first samples; the
+                # chunks of both chunk groups of a second go into the file in one write, which
+                # only a kill inside that system call can cut after the trial group's chunk
                 vehicle = short_manoeuvre(killed.manoeuvre)
                 t = partial.array("/vehicle/motion", "t")
                 assert t.tobytes() == vehicle.t[: t.size].tobytes()
-                for topic in ("/sim/command", "/sim/cues", "/sim/actuators"):
-                    assert len(partial[topic]) == t.size, topic
+                assert len(partial["/sim/cues"]) == t.size
+                simulator = partial.array("/sim/command", "t")
+                assert simulator.tobytes() == vehicle.t[: simulator.size].tobytes()
+                assert len(partial["/sim/actuators"]) == simulator.size
+                assert simulator.size == t.size or (
+                    simulator.size % 100 == 0 and 0 < t.size - simulator.size <= 100)
                 assert t.size % 100 == 0 or t.size == vehicle.n
                 journal = [e for e in study.events("P01") if e["kind"] == "partial_recording"
                            and e["trial"] == killed.id]
