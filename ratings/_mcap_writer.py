@@ -379,7 +379,9 @@ class McapWriter:
         return b"".join([chunk_record, *index_records])
 
     def _write_builder(self) -> None:
-        self._stream.write(self._builder.end())
+        records = self._builder.end()
+        if records:
+            self._stream.write(records)
 
     def _statistics(self) -> Statistics:
         c = self._counts
