@@ -59,7 +59,8 @@ from ratings.exceptions import (
     RecordingNotFoundError,
 )
 from ratings.metadata import TRIAL_RECORD, Attachment, TrialMetadata
-from ratings.topics import CONTINUOUS, POSTHOC, SECTION, TOPICS, Topic
+from ratings.recording import Loss, Recording, RecoveredRecordingWarning, TopicStats
+from ratings.topics import CONTINUOUS, SECTION, TOPICS, Topic
 
 __all__ = [
     "Loss",
@@ -72,164 +73,13 @@ __all__ = [
 ]
 
 
-class RecoveredRecordingWarning(UserWarning):
-    """A recording was damaged or unfinished; what could be read was recovered."""
-
-
-@dataclass(frozen=True)
-class Loss:
-    """How much of an unfinished or truncated recording could not be recovered.
-
-    Attributes
-    ----------
-    stopped_at : float or None
-        Time of the last recovered message [s].
-    unreadable_bytes : int
-        Bytes at the end (or in damaged chunks) that could not be used.
-    unreadable_seconds : float or None
-        Simulation time spanned by unreadable chunks [s], when their headers say.
-    """
-
-    stopped_at: float | None
-    unreadable_bytes: int
-    unreadable_seconds: float | None
-
-    def describe(self) -> str:
-        """Say how much was lost, e.g. ``trial stopped at t = 183.2 s; last 0.4 s ...``."""
-        where = (
-            f"trial stopped at t = {self.stopped_at:.2f} s"
-            if self.stopped_at is not None
-            else "no message recovered"
-        )
-        if self.unreadable_seconds is not None:
-            return (
-                f"{where}; {self.unreadable_seconds:.2f} s of chunk data unreadable "
-                f"({_kilobytes(self.unreadable_bytes)})"
-            )
-        if self.unreadable_bytes:
-            return f"{where}; {_kilobytes(self.unreadable_bytes)} unreadable"
-        return (
-            f"{where}; the file was not finished, data still in memory at that point "
-            "(at most one chunk, 1 s) was never written"
-        )
-
-
-def _kilobytes(n: int) -> str:
-    return f"{n / 1000:.1f} kB" if n >= 100 else f"{n} bytes"
-
-
-@dataclass(frozen=True)
-class TopicStats:
-    """Counts of one topic.
-
-    Attributes
-    ----------
-    messages : int
-        Messages read (valid ones are in the DataFrame).
-    invalid : int
-        Messages that do not match the schema (not in the DataFrame).
-    gaps : int
-        Gaps in a 100 Hz topic (for the knob: jumps of ``seq``).
-    missing : int
-        Samples missing in those gaps.
-    """
-
-    messages: int = 0
-    invalid: int = 0
-    gaps: int = 0
-    missing: int = 0
-
-
-@dataclass(frozen=True)
-class Recording:
-    """A read recording.
-
-    Attributes
-    ----------
-    path : Path
-        The file.
-    topics : Mapping of str to DataFrame
-        One DataFrame per topic of the format (empty if it has no message); see the module
-        docstring for columns.
-    metadata : TrialMetadata or None
-        The ``trial`` metadata record (None if missing or malformed: see problems).
-    attachments : tuple of Attachment
-        Files stored in the recording.
-    problems : tuple of Problem
-        Everything found wrong; empty for a clean file.
-    finished : bool
-        The file was closed properly (summary and footer present).
-    loss : Loss or None
-        What was lost, for unfinished or damaged files.
-    channel_metadata : Mapping of str to Mapping
-        MCAP channel metadata per topic (``rate_hz``, knob calibration).
-    other_topics : Mapping of str to int
-        Messages on topics that are not part of the format, per topic (not decoded).
-    stats : Mapping of str to TopicStats
-        Message, invalid-message and gap counts per topic.
-    chunks : int
-        Chunks in the file (each holds at most 1 s of data).
-    """
-
-    path: Path
-    topics: Mapping[str, pd.DataFrame]
-    metadata: TrialMetadata | None
-    attachments: tuple[Attachment, ...]
-    problems: tuple[Problem, ...]
-    finished: bool
-    loss: Loss | None
-    channel_metadata: Mapping[str, Mapping[str, str]]
-    other_topics: Mapping[str, int]
-    stats: Mapping[str, TopicStats]
-    chunks: int
-
-    def __getitem__(self, topic: str) -> pd.DataFrame:
-        """Return the DataFrame of a topic (``rec["/sim/cues"]``)."""
-        return self.topics[topic]
-
-    @property
-    def clean(self) -> bool:
-        """No problem found."""
-        return not self.problems
-
-    @property
-    def duration(self) -> float:
-        """Largest message time over all topics [s] (0 without messages)."""
-        ends = [df["t [s]"].max() for df in self.topics.values() if len(df)]
-        return float(max(ends)) if ends else 0.0
-
-    def array(self, topic: str, field: str) -> np.ndarray:
-        """Return a field as an array: (N,) for scalars, (N, k) for vectors.
-
-        ``field`` is the dotted JSON path, e.g. ``"f"``, ``"tripod.pos"``, ``"value"``.
-        """
-        frame = self.topics[topic]
-        fields = frame.attrs["fields"]
-        if field not in fields:
-            raise KeyError(f"{topic}: no field {field!r}; fields: {', '.join(fields)}")
-        vector = any(c.path == field and c.index is not None for c in TOPICS[topic].columns)
-        if vector:
-            return frame[fields[field]].to_numpy(dtype=float)
-        return frame[fields[field][0]].to_numpy()
-
-    def effective_posthoc_rating(self) -> float | None:
-        """Return the post-hoc rating of the trial (the last one entered), None if none."""
-        frame = self.topics[POSTHOC.name]
-        return float(frame["value"].iloc[-1]) if len(frame) else None
-
-    def effective_section_ratings(self) -> pd.DataFrame:
-        """Return the current rating of every section (last record of each correction chain)."""
-        frame = self.topics[SECTION.name]
-        superseded = set(frame["replaces"].dropna().astype(int))
-        return frame[~frame.index.isin(superseded)].set_index("section").sort_index()
-
-
 def read_recording(
     path: str | Path,
     *,
     topics: Iterable[str] | None = None,
     full_validation: bool = False,
     warn: bool = True,
+    content: bytes | None = None,
 ) -> Recording:
     """Read a trial recording (also an unfinished or damaged one).
 
@@ -244,6 +94,9 @@ def read_recording(
         slower, used by ``cuelab recording check``).
     warn : bool
         Emit a :class:`RecoveredRecordingWarning` when data was lost.
+    content : bytes, optional
+        The file's bytes, when the caller has read them already (e.g. to hash them); the
+        file is not read again.
 
     Returns
     -------
@@ -256,17 +109,22 @@ def read_recording(
     RecordingFormatError
         The file is not MCAP, or nothing in it is recoverable.
     """
-    recording = _read(Path(path), _selection(topics), full_validation, {})
+    path, selected = Path(path), _selection(topics)
+    scan = None if content is None else _scan(path, selected, content)
+    recording = _read(path, selected, full_validation, {}, scan)
     if warn:
         _warn_recovered(recording)
     return recording
 
 
-def _scan(path: Path) -> Scan:
-    if not path.is_file():
-        raise RecordingNotFoundError(f"{path}: recording not found")
+def _scan(path: Path, selected: tuple[str, ...], content: bytes | None = None) -> Scan:
+    """Scan the file, or its ``content``; chunks of unselected format topics stay compressed."""
+    if content is None:
+        if not path.is_file():
+            raise RecordingNotFoundError(f"{path}: recording not found")
+        content = path.read_bytes()
     try:
-        return scan_mcap(path.read_bytes())
+        return scan_mcap(content, skip_topics=set(TOPICS) - set(selected))
     except RecordingFormatError as error:
         raise RecordingFormatError(f"{path}: {error}") from None
 
@@ -279,7 +137,7 @@ def _read(
     scan: Scan | None = None,
 ) -> Recording:
     """Read a recording (``scan``: of it, if done); the channels in ``done`` are decoded."""
-    scan = scan if scan is not None else _scan(path)
+    scan = scan if scan is not None else _scan(path, selected)
     problems = ProblemLog(str(path))
     loss = _damage(scan, problems)
     frames, channel_metadata, other, stats = _topics(
@@ -507,7 +365,7 @@ def _read_quietly(path: Path, topics: tuple[str, ...], full_validation: bool) ->
 
 def _read_part(path: Path, topics: tuple[str, ...], full_validation: bool) -> dict:
     """Decode and check the channels of ``topics`` only; return the results by channel id."""
-    return _decode_part(path, _scan(path), topics, full_validation)
+    return _decode_part(path, _scan(path, topics), topics, full_validation)
 
 
 def _decode_part(path: Path, scan: Scan, topics: tuple[str, ...], full_validation: bool) -> dict:
@@ -602,6 +460,6 @@ def _read_split(
 
     ``part`` is the future of the packed :func:`_read_part` of the other topics elsewhere.
     """
-    scan = _scan(path)
+    scan = _scan(path, topics)
     done = _decode_part(path, scan, local, full_validation)
     return _read(path, topics, full_validation, done | unpack(part.result()), scan)
