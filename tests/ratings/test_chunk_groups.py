@@ -10,11 +10,9 @@ from mcap.stream_reader import StreamReader
 
 from ratings._mcap_scan import scan_mcap
 from ratings._mcap_writer import McapWriter
-from ratings.metadata import TrialMetadata
 from ratings.reader import read_recording
-from ratings.recorder import Recorder
 from ratings.topics import TOPICS
-from tests.ratings.trial_data import CALIBRATION, trial_messages
+from tests.ratings.trial_data import record_trial
 
 SIMULATOR = {name for name, topic in TOPICS.items() if topic.chunk_group == "simulator"}
 TRIAL = tuple(name for name in TOPICS if name not in SIMULATOR)
@@ -92,11 +90,7 @@ def test_a_flush_writes_the_chunks_of_all_groups_in_one_call():
 
 @pytest.fixture(scope="module")
 def recorded(tmp_path_factory):
-    path = tmp_path_factory.mktemp("groups") / "trial.mcap"
-    with Recorder(path, TrialMetadata(participant="P1"), knob_calibration=CALIBRATION) as rec:
-        for topic, message in trial_messages(3.0, seed=9):
-            rec.write(topic, message)
-    return path
+    return record_trial(tmp_path_factory.mktemp("groups") / "trial.mcap", seed=9)
 
 
 def _messages(scan, topics):

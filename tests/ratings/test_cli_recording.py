@@ -3,20 +3,12 @@ import json
 import pytest
 
 from cuelab.cli import main
-from ratings.metadata import TrialMetadata
-from ratings.recorder import Recorder
-from tests.ratings.trial_data import CALIBRATION, trial_messages
+from tests.ratings.trial_data import record_trial
 
 
 @pytest.fixture
 def recording(tmp_path):
-    path = tmp_path / "trial.mcap"
-    with Recorder(
-        path, TrialMetadata(participant="P3", synthetic=True), knob_calibration=CALIBRATION
-    ) as rec:
-        for topic, message in trial_messages(3.0):
-            rec.write(topic, message)
-    return path
+    return record_trial(tmp_path / "trial.mcap", 3.0, participant="P3", synthetic=True)
 
 
 def test_clean_recording_exits_0_and_lists_topics(recording, capsys):

@@ -12,10 +12,8 @@ import pytest
 from ratings import _handover as handover
 from ratings._handover import pack, unpack
 from ratings.exceptions import RecordingFormatError
-from ratings.metadata import TrialMetadata
 from ratings.reader import read_trials
-from ratings.recorder import Recorder
-from tests.ratings.trial_data import CALIBRATION, trial_messages
+from tests.ratings.trial_data import record_trial
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -81,10 +79,7 @@ def test_without_room_in_shared_memory_the_value_goes_in_band(monkeypatch):
 
 
 def test_a_failed_read_in_the_parent_frees_the_worker_s_block(tmp_path):
-    good = tmp_path / "good.mcap"
-    with Recorder(good, TrialMetadata(participant="P1"), knob_calibration=CALIBRATION) as rec:
-        for topic, message in trial_messages(2.0):
-            rec.write(topic, message)
+    good = record_trial(tmp_path / "good.mcap", 2.0)
     bad = tmp_path / "bad.mcap"
     bad.write_text("not a recording")
     before = _blocks()

@@ -6,9 +6,7 @@ import numpy as np
 import pytest
 
 from ratings._mcap_scan import scan_mcap
-from ratings.metadata import TrialMetadata
-from ratings.recorder import Recorder
-from tests.ratings.trial_data import CALIBRATION, trial_messages
+from tests.ratings.trial_data import record_trial, trial_messages
 
 MAGIC = b"\x89MCAP0\r\n"
 MESSAGE_INDEX = 0x07
@@ -16,11 +14,7 @@ MESSAGE_INDEX = 0x07
 
 @pytest.fixture(scope="module")
 def recorded(tmp_path_factory):
-    path = tmp_path_factory.mktemp("index") / "trial.mcap"
-    with Recorder(path, TrialMetadata(participant="P1"), knob_calibration=CALIBRATION) as rec:
-        for topic, message in trial_messages(3.0, seed=5):
-            rec.write(topic, message)
-    return path.read_bytes()
+    return record_trial(tmp_path_factory.mktemp("index") / "trial.mcap", seed=5).read_bytes()
 
 
 def _message_indexes(data: bytes):

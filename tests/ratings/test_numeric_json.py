@@ -15,11 +15,9 @@ import pytest
 from ratings import _decode
 from ratings._decode import decode_topic
 from ratings._numeric_json import _POWERS, _number, joined, numeric_template
-from ratings.metadata import TrialMetadata
 from ratings.reader import read_recording
-from ratings.recorder import Recorder
 from ratings.topics import TOPICS, encode_message
-from tests.ratings.trial_data import CALIBRATION, trial_messages
+from tests.ratings.trial_data import record_trial, trial_messages
 
 NUMERIC = ["/vehicle/motion", "/sim/command", "/sim/cues", "/sim/actuators", "/rating/continuous"]
 
@@ -209,10 +207,7 @@ def test_nulls_and_spellings_of_the_continuous_rating():
 
 
 def test_a_recorded_trial_reads_the_same_with_and_without_the_compiled_path(tmp_path):
-    path = tmp_path / "trial.mcap"
-    with Recorder(path, TrialMetadata(participant="P1"), knob_calibration=CALIBRATION) as rec:
-        for topic, message in trial_messages(6.0, seed=4):
-            rec.write(topic, message)
+    path = record_trial(tmp_path / "trial.mcap", 6.0, seed=4)
     fast = read_recording(path)
     original = _decode._numeric_columns
     _decode._numeric_columns = lambda topic, datas: None

@@ -4,11 +4,14 @@ from __future__ import annotations
 
 import itertools
 import math
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from ratings.knob import KnobCalibration
+from ratings.metadata import TrialMetadata
+from ratings.recorder import Recorder
 
 CALIBRATION = KnobCalibration(100.0, 4000.0)
 EDGE_FLOATS = [-0.0, 5e-324, 1.7976931348623157e308, 1e-300, -1e16, 0.1, 1 / 3, 123456.789e-10]
@@ -133,6 +136,16 @@ def trial_messages(seconds: float = 3.0, seed: int = 0) -> list[tuple[str, dict[
         )
     )
     return out
+
+
+def record_trial(path: Path, seconds: float = 3.0, seed: int = 0, participant: str = "P1",
+                 synthetic: bool = False) -> Path:
+    """Record :func:`trial_messages` into ``path`` with the recorder; return ``path``."""
+    metadata = TrialMetadata(participant=participant, synthetic=synthetic)
+    with Recorder(path, metadata, knob_calibration=CALIBRATION) as rec:
+        for topic, message in trial_messages(seconds, seed=seed):
+            rec.write(topic, message)
+    return path
 
 
 def by_topic(messages: list[tuple[str, dict[str, Any]]]) -> dict[str, list[dict[str, Any]]]:
