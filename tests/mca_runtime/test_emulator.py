@@ -328,8 +328,12 @@ def test_cli_emulates_until_interrupted_and_prints_the_summary(tmp_path):
     from mca_runtime.drive_import import export_csv
 
     drive = export_csv(short_drive(200), tmp_path / "wiggle.csv")
+    # Ctrl-C's KeyboardInterrupt handler is set again in the child: a test run started as a
+    # background job (``make test &``) ignores SIGINT, and a child would inherit that
+    main = ("import signal, sys, cuelab.cli; signal.signal(signal.SIGINT, "
+            "signal.default_int_handler); sys.exit(cuelab.cli.main())")
     process = subprocess.Popen(
-        [sys.executable, "-c", "import sys, cuelab.cli; sys.exit(cuelab.cli.main())",
+        [sys.executable, "-c", main,
          "sim", "emulate", "--port", "0", "--lockstep", "--manoeuvre", str(drive),
          "--lockstep-timeout", str(GENEROUS_S)],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
