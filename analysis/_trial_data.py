@@ -27,6 +27,7 @@ the file's sha256 (:mod:`analysis._trial_cache`).
 from __future__ import annotations
 
 import hashlib
+import mmap
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -239,7 +240,12 @@ def read_trial(path: str | Path) -> TrialData:
     if not path.is_file():
         raise RecordingNotFoundError(f"{path}: recording not found")
     status = path.stat()
-    content = path.read_bytes()
+    # mapped, not read: hashing and scanning use the page cache's pages (no copy of the
+    # 20 MB into this process; cuelab never truncates a recording, which would fault here)
+    content = b""
+    if status.st_size:
+        with open(path, "rb") as stream:
+            content = mmap.mmap(stream.fileno(), 0, access=mmap.ACCESS_READ)
     digest = hashlib.sha256(content).hexdigest()
     recording = read_recording(path, topics=ANALYSIS_TOPICS, warn=False, content=content)
     return TrialData(path=str(path), sha256=digest, size=status.st_size,

@@ -161,6 +161,16 @@ def test_a_changed_recording_is_found_although_cached(planted_data, study_copy):
         load_study(folder)
 
 
+@pytest.mark.parametrize(("content", "what"), [
+    (b"", "the file is empty"), (b"not mcap", "the file does not start with the MCAP")])
+def test_an_empty_or_foreign_recording_is_named(planted_data, study_copy, content, what):
+    folder = study_copy()  # (the files are mapped into memory to be read: an empty one too)
+    target = sorted((folder / "recordings" / "P03").glob("*MCA_OFF_r2.mcap"))[0]
+    target.write_bytes(content)
+    with pytest.raises(StudyDataError, match=rf"{target.name}.*not an MCAP recording: {what}"):
+        load_study(folder, cache=False)
+
+
 def test_a_missing_recording_is_named(planted_data, study_copy):
     folder = study_copy()
     target = sorted((folder / "recordings" / "P05").glob("*MCA_BM_r1.mcap"))[0]
