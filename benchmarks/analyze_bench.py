@@ -35,14 +35,14 @@ import re
 import shutil
 import subprocess
 import sys
-import tarfile
 import tempfile
 import time
-from io import BytesIO
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+
+from _revision import export_revision  # noqa: E402
 
 from analysis._trial_data import ANALYSIS_TOPICS  # noqa: E402
 from ratings.reader import read_trials  # noqa: E402
@@ -115,14 +115,6 @@ def analyze(study: Path, out: Path, source: Path = ROOT) -> tuple[float, str]:
     return wall, split.group(1) if split else result.stderr.strip()
 
 
-def _export(revision: str, folder: Path) -> Path:
-    archive = subprocess.run(["git", "-C", str(ROOT), "archive", revision],
-                             capture_output=True, check=True).stdout
-    with tarfile.open(fileobj=BytesIO(archive)) as tar:
-        tar.extractall(folder, filter="data")
-    return folder
-
-
 def _warm_up(source: Path, recording: Path) -> None:
     """Read one recording with the tree at ``source`` (numba's one-time compile, not timed)."""
     code = "import sys; from analysis._trial_data import read_trial; read_trial(sys.argv[1])"
@@ -165,7 +157,7 @@ def main() -> None:
     with tempfile.TemporaryDirectory(prefix="cuelab-analyze-before-") as folder:
         configs = [("this tree, its recordings", ROOT, study)]
         if args.before:
-            source = _export(args.before, Path(folder))
+            source = export_revision(args.before, Path(folder))
             before_dir = args.before_dir or Path(f"{args.dir}-{args.before}")
             before_study = build(before_dir, args.participants, args.seconds, source,
                                  args.before)

@@ -32,14 +32,14 @@ import json
 import os
 import subprocess
 import sys
-import tarfile
 import tempfile
 import time
-from io import BytesIO
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(Path(__file__).parent))
+from _revision import export_revision  # noqa: E402
+
 TRIALS = 9
 BEFORE = "510d723"  # main before the compiled decoder of numeric topics
 MODES = ("one", "two", "analysis")
@@ -115,15 +115,6 @@ def _measure_main(paths: list[Path], mode: str) -> None:
     print(json.dumps({"wall": wall, "cpu": cpu, "warm_up": warm_up, "source": source}))
 
 
-def _export(revision: str, folder: Path) -> Path:
-    archive = subprocess.run(
-        ["git", "-C", str(ROOT), "archive", revision], capture_output=True, check=True
-    ).stdout
-    with tarfile.open(fileobj=BytesIO(archive)) as tar:
-        tar.extractall(folder, filter="data")
-    return folder
-
-
 def _run(source: Path, paths: list[Path], mode: str) -> dict:
     environment = dict(os.environ, PYTHONPATH=str(source))
     command = [sys.executable, __file__, "--measure", mode, "--dir", str(paths[0].parent)]
@@ -170,7 +161,7 @@ def main() -> None:
         base = baseline(paths[0]) * TRIALS
         print(f"baseline (mcap.reader + json.loads + fastjsonschema), x{TRIALS}: {base:8.2f} s")
     with tempfile.TemporaryDirectory(prefix="cuelab-reader-before-") as folder:
-        sources = {args.before: _export(args.before, Path(folder)), "this tree": ROOT}
+        sources = {args.before: export_revision(args.before, Path(folder)), "this tree": ROOT}
         best: dict[tuple[str, str], dict] = {}
         for _ in range(args.repeat):
             for mode in MODES:
