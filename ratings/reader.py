@@ -110,8 +110,7 @@ def read_recording(
         The file is not MCAP, or nothing in it is recoverable.
     """
     path, selected = Path(path), _selection(topics)
-    scan = None if content is None else _scan(path, selected, content)
-    recording = _read(path, selected, full_validation, {}, scan)
+    recording = _read(path, selected, full_validation, {}, _scan(path, selected, content))
     if warn:
         _warn_recovered(recording)
     return recording
@@ -134,10 +133,9 @@ def _read(
     selected: tuple[str, ...],
     full_validation: bool,
     done: Mapping[int, _TopicResult],
-    scan: Scan | None = None,
+    scan: Scan,
 ) -> Recording:
-    """Read a recording (``scan``: of it, if done); the channels in ``done`` are decoded."""
-    scan = scan if scan is not None else _scan(path, selected)
+    """Read a recording from its ``scan``; the channels in ``done`` are decoded already."""
     problems = ProblemLog(str(path))
     loss = _damage(scan, problems)
     frames, channel_metadata, other, stats = _topics(
