@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import itertools
 import math
+from decimal import Decimal
 from pathlib import Path
 from typing import Any
 
@@ -15,6 +16,9 @@ from ratings.recorder import Recorder
 
 CALIBRATION = KnobCalibration(100.0, 4000.0)
 EDGE_FLOATS = [-0.0, 5e-324, 1.7976931348623157e308, 1e-300, -1e16, 0.1, 1 / 3, 123456.789e-10]
+POWERS_OF_TEN = np.array([float(Decimal(10) ** e) for e in range(-8, 8)])
+"""10⁻⁸ … 10⁷, each correctly rounded (``10.0 ** array`` is not: numpy's SIMD ``power`` can
+differ in the last bit between CPUs, and the golden file must read back equal on every CPU)."""
 
 
 def trial_messages(seconds: float = 3.0, seed: int = 0) -> list[tuple[str, dict[str, Any]]]:
@@ -25,7 +29,9 @@ def trial_messages(seconds: float = 3.0, seed: int = 0) -> list[tuple[str, dict[
     edges = itertools.cycle(EDGE_FLOATS)
 
     def floats(k: int) -> list[float]:
-        values = (rng.standard_normal(k) * 10.0 ** rng.integers(-8, 8, k)).tolist()
+        # Only exactly rounded operations (integer → float, ×, /): the same bits on every CPU.
+        mantissas = rng.integers(-(2**53), 2**53, k).astype(float) / 2.0**51
+        values = (mantissas * POWERS_OF_TEN[rng.integers(0, len(POWERS_OF_TEN), k)]).tolist()
         values[0] = next(edges)
         return values
 

@@ -1,6 +1,6 @@
 """Regenerate the golden recording (only when the format version changes, on purpose).
 
-.venv/bin/python tests/ratings/golden/make_golden.py
+PYTHONPATH=. .venv/bin/python tests/ratings/golden/make_golden.py
 """
 
 from pathlib import Path
