@@ -15,9 +15,17 @@ $(STAMP): pyproject.toml constraints.txt
 demo: $(STAMP)
 	$(VENV)/bin/cuelab demo
 
+# The tests that compare with stored data run a second time with numpy's SIMD dispatch limited
+# to the x86-64 baseline, so that a golden file written on one CPU is checked as another reads it.
+SIMD_LIMITED := NPY_DISABLE_CPU_FEATURES="X86_V3 X86_V4 AVX512_ICL AVX512_SPR"
+
 test: $(STAMP)
 	$(VENV)/bin/ruff check .
-	$(VENV)/bin/python -m pytest -q
+	$(VENV)/bin/lint-imports --no-cache
+	$(VENV)/bin/python -m pytest -q --durations=20
+	if [ "$$(uname -m)" = x86_64 ]; then \
+		$(SIMD_LIMITED) $(VENV)/bin/python -m pytest -q -m stored_data -p no:cacheprovider; \
+	else echo "stored-data tests with limited SIMD: skipped (not an x86-64 machine)"; fi
 
 bench: $(STAMP)
 	$(VENV)/bin/python -m pip install --quiet -c constraints.txt -e ".[bench]"

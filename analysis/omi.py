@@ -7,7 +7,7 @@ cues ``y_S`` at the cockpit reference point, per cue channel (Table 4.1, ch. 6.5
 
 with the unscaled vehicle reference (Table 4.1 compares the MCAs "to the unscaled reference
 motions"). Every array here is time-first with the six channels in the order
-:data:`CHANNELS` (the order of eq. 2.43); sections are integer ids per sample (1-based as in
+:data:`CUE_CHANNELS` (the order of eq. 2.43); sections are integer ids per sample (1-based as in
 Table 6.1; 0 = outside any rated section). Functions take plain arrays and return numpy
 arrays or pandas DataFrames laid out like the thesis tables (rows = MCA/condition, columns =
 channels); :func:`to_tidy` turns any of them into one row per value for CSV files.
@@ -23,16 +23,16 @@ import pandas as pd
 from numpy.typing import ArrayLike
 
 from analysis.exceptions import AnalysisInputError
-from mca_runtime.vestibular import (
+from mca_runtime.motion import CUE_CHANNELS
+from mca_runtime.vestibular.dynamics import Start, perceive
+from mca_runtime.vestibular.models import (
     MPC_OTOLITH,
     MPC_SEMICIRCULAR,
     PerceptionThresholds,
     VestibularModel,
 )
-from mca_runtime.vestibular_dynamics import Start, perceive
 
 __all__ = [
-    "CHANNELS",
     "CHANNEL_UNITS",
     "THESIS_SECTION_GROUPS",
     "cue_channels",
@@ -51,10 +51,9 @@ __all__ = [
     "to_tidy",
 ]
 
-CHANNELS: tuple[str, ...] = ("f_x", "f_y", "f_z", "omega_x", "omega_y", "omega_z")
 """Cue channels in the order of every (N, 6) array: specific force, then angular velocity."""
 CHANNEL_UNITS: Mapping[str, str] = MappingProxyType(
-    {c: ("m/s²" if c.startswith("f_") else "rad/s") for c in CHANNELS}
+    {c: ("m/s²" if c.startswith("f_") else "rad/s") for c in CUE_CHANNELS}
 )
 """Unit of each channel."""
 THESIS_SECTION_GROUPS: Mapping[str, tuple[int, ...]] = MappingProxyType({
@@ -66,16 +65,16 @@ THESIS_SECTION_GROUPS: Mapping[str, tuple[int, ...]] = MappingProxyType({
 
 def _cues(value: ArrayLike, name: str) -> np.ndarray:
     array = np.asarray(value, dtype=float)
-    if array.ndim != 2 or array.shape[1] != len(CHANNELS):
+    if array.ndim != 2 or array.shape[1] != len(CUE_CHANNELS):
         raise AnalysisInputError(
-            f"{name}: expected an array of shape (N, 6) with channels {', '.join(CHANNELS)}, "
+            f"{name}: expected an array of shape (N, 6) with channels {', '.join(CUE_CHANNELS)}, "
             f"got shape {array.shape}"
         )
     if array.shape[0] == 0:
         raise AnalysisInputError(f"{name}: expected at least one sample, got none")
     if not np.all(np.isfinite(array)):
         row, col = np.argwhere(~np.isfinite(array))[0]
-        raise AnalysisInputError(f"{name}: non-finite {CHANNELS[col]} at sample {row}")
+        raise AnalysisInputError(f"{name}: non-finite {CUE_CHANNELS[col]} at sample {row}")
     return array
 
 
@@ -113,7 +112,7 @@ def omi(y_vehicle: ArrayLike, y_simulator: ArrayLike) -> np.ndarray:
     Parameters
     ----------
     y_vehicle : array_like, shape (N, 6)
-        Unscaled vehicle reference at the driver's head, channels :data:`CHANNELS`.
+        Unscaled vehicle reference at the driver's head, channels :data:`CUE_CHANNELS`.
     y_simulator : array_like, shape (N, 6)
         Simulator cues at the CRP, same sampling.
 
@@ -137,7 +136,7 @@ def perceived_cues(
     """Cues as perceived through the vestibular models (default eq. 5.10), shape (N, 6).
 
     Specific force goes through ``otolith``, angular velocity through ``semicircular``
-    (see :func:`mca_runtime.vestibular_dynamics.perceive`; ``dt`` is the sample time [s]).
+    (see :func:`mca_runtime.vestibular.dynamics.perceive`; ``dt`` is the sample time [s]).
     """
     cues = _cues(y, "y")
     return np.hstack([perceive(otolith, cues[:, :3], dt, start=start),
@@ -175,11 +174,11 @@ def section_rms(omi_series: ArrayLike, sections: ArrayLike) -> pd.DataFrame:
     Returns
     -------
     pandas.DataFrame
-        Index ``section``, columns :data:`CHANNELS`.
+        Index ``section``, columns :data:`CUE_CHANNELS`.
     """
     x = _cues(omi_series, "omi")
     ids = _sections(sections, x.shape[0], "sections")
-    frame = pd.DataFrame(x**2, columns=list(CHANNELS))
+    frame = pd.DataFrame(x**2, columns=list(CUE_CHANNELS))
     table = np.sqrt(frame.groupby(ids).mean())
     table.index.name = "section"
     return table
@@ -204,10 +203,10 @@ def rms_table(omis: Mapping[str, ArrayLike]) -> pd.DataFrame:
     Returns
     -------
     pandas.DataFrame
-        Index ``condition`` (mapping order), columns :data:`CHANNELS`.
+        Index ``condition`` (mapping order), columns :data:`CUE_CHANNELS`.
     """
     omis = _keyed(omis, "omis")
-    table = pd.DataFrame([rms(omis[c]) for c in omis], index=list(omis), columns=list(CHANNELS))
+    table = pd.DataFrame([rms(omis[c]) for c in omis], index=list(omis), columns=list(CUE_CHANNELS))
     table.index.name = "condition"
     return table
 
@@ -294,14 +293,14 @@ def scale_sign_errors(
     Returns
     -------
     pandas.DataFrame
-        Rows ``E_scale`` (≥ 0) and ``E_sign`` (≤ 0), columns :data:`CHANNELS`.
+        Rows ``E_scale`` (≥ 0) and ``E_sign`` (≤ 0), columns :data:`CUE_CHANNELS`.
     """
     e = _cues(error, "error")
     tau = (thresholds or PerceptionThresholds()).as_vector()
     scale = np.where(e > 0, e, 0.0).sum(axis=0) / (e.shape[0] * tau) * 100.0
     sign = np.where(e < 0, e, 0.0).sum(axis=0) / (e.shape[0] * tau) * 100.0
     return pd.DataFrame([scale, sign], index=pd.Index(["E_scale", "E_sign"], name="error"),
-                        columns=list(CHANNELS))
+                        columns=list(CUE_CHANNELS))
 
 
 def max_omi_by_group(
@@ -322,7 +321,7 @@ def max_omi_by_group(
     Returns
     -------
     pandas.DataFrame
-        Index ``group`` (mapping order), columns :data:`CHANNELS`.
+        Index ``group`` (mapping order), columns :data:`CUE_CHANNELS`.
     """
     x = _cues(omi_series, "omi")
     ids = _sections(sections, x.shape[0], "sections")
@@ -335,7 +334,7 @@ def max_omi_by_group(
                 f"section ids present: {sorted(set(ids.tolist()))}"
             )
         rows[group] = np.max(np.abs(x[mask]), axis=0)
-    table = pd.DataFrame.from_dict(rows, orient="index", columns=list(CHANNELS))
+    table = pd.DataFrame.from_dict(rows, orient="index", columns=list(CUE_CHANNELS))
     table.index.name = "group"
     return table
 
@@ -353,7 +352,7 @@ def max_omi_table(
     parts = {c: max_omi_by_group(omis[c], sections[c], groups) for c in omis}
     index = pd.MultiIndex.from_product([list(groups), list(omis)], names=["group", "condition"])
     return pd.DataFrame([parts[c].loc[g].to_numpy() for g, c in index], index=index,
-                        columns=list(CHANNELS))
+                        columns=list(CUE_CHANNELS))
 
 
 def to_tidy(table: pd.DataFrame, value_name: str = "rms") -> pd.DataFrame:
@@ -362,13 +361,13 @@ def to_tidy(table: pd.DataFrame, value_name: str = "rms") -> pd.DataFrame:
     Parameters
     ----------
     table : pandas.DataFrame
-        Any table of this module (columns :data:`CHANNELS`).
+        Any table of this module (columns :data:`CUE_CHANNELS`).
     value_name : str
         Name of the value column, e.g. ``"rms"``, ``"tau_percent"``, ``"max_abs"``.
     """
-    if list(table.columns) != list(CHANNELS):
+    if list(table.columns) != list(CUE_CHANNELS):
         raise AnalysisInputError(
-            f"table: expected columns {list(CHANNELS)}, got {list(table.columns)}"
+            f"table: expected columns {list(CUE_CHANNELS)}, got {list(table.columns)}"
         )
     long = table.rename_axis(columns="channel").stack().rename(value_name).reset_index()
     long.insert(long.columns.get_loc(value_name), "unit", long["channel"].map(CHANNEL_UNITS))

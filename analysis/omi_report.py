@@ -26,10 +26,11 @@ import numpy as np
 import pandas as pd
 
 from analysis._measures import mean_course
+from analysis.data.load import StudyData
 from analysis.exceptions import StatisticsInputError, StudyDataError
-from analysis.load import StudyData
-from analysis.omi import CHANNEL_UNITS, CHANNELS, relative_deviation
+from analysis.omi import CHANNEL_UNITS, relative_deviation
 from analysis.stats import pearson
+from mca_runtime.motion import CUE_CHANNELS
 
 __all__ = ["OMI_PMI_COLUMNS", "OMI_RMS_COLUMNS", "default_reference", "omi_pmi_correlation",
            "omi_rms", "rms_by_condition"]
@@ -44,12 +45,12 @@ def rms_by_condition(stats: pd.DataFrame, conditions: Sequence[str],
                      sections: Sequence[int] | None = None) -> pd.DataFrame:
     """RMS per condition (rows) and channel (columns) from per-trial sums of squares."""
     rows = stats if sections is None else stats[stats["section"].isin(list(sections))]
-    sums = rows.groupby("condition")[[f"sumsq_{c}" for c in CHANNELS] + ["n"]].sum()
+    sums = rows.groupby("condition")[[f"sumsq_{c}" for c in CUE_CHANNELS] + ["n"]].sum()
     sums = sums.reindex(list(conditions))
-    table = pd.DataFrame(np.sqrt(sums[[f"sumsq_{c}" for c in CHANNELS]].to_numpy()
+    table = pd.DataFrame(np.sqrt(sums[[f"sumsq_{c}" for c in CUE_CHANNELS]].to_numpy()
                                  / sums[["n"]].to_numpy()),
                          index=pd.Index(list(conditions), name="condition"),
-                         columns=list(CHANNELS))
+                         columns=list(CUE_CHANNELS))
     return table
 
 
@@ -91,7 +92,7 @@ def omi_rms(data: StudyData, reference: Mapping[str, str] | str | None = None) -
         tau = relative_deviation(table, ref) if len(conditions) > 1 else table.iloc[:0]
         counts = stats.groupby("condition").agg(trials=("trial", "nunique"), samples=("n", "sum"))
         for condition in conditions:
-            for channel in CHANNELS:
+            for channel in CUE_CHANNELS:
                 rows.append({
                     "block": block.name, "condition": condition, "code": codes[condition],
                     "channel": channel, "unit": CHANNEL_UNITS[channel],
@@ -119,8 +120,8 @@ def mean_abs_omi(data: StudyData, block: str, condition: str,
                    & data.omi["participant"].isin(participants)]
     length = int(own.groupby(["participant", "trial"])["sample"].max().min()) + 1
     own = own[own["sample"] < length]
-    means = own[["sample", *CHANNELS]].assign(**{c: own[c].abs() for c in CHANNELS})
-    table = means.groupby("sample")[list(CHANNELS)].mean()
+    means = own[["sample", *CUE_CHANNELS]].assign(**{c: own[c].abs() for c in CUE_CHANNELS})
+    table = means.groupby("sample")[list(CUE_CHANNELS)].mean()
     table["section"] = own.drop_duplicates("sample").set_index("sample")["section"]
     return table.reset_index()
 
@@ -146,7 +147,7 @@ def omi_pmi_correlation(data: StudyData, participants: Sequence[str]) -> pd.Data
             for scope, name, members in scopes:
                 inside = both[both["section"].isin(members)]
                 peak = own_stats[own_stats["section"].isin(members)]
-                for channel in CHANNELS:
+                for channel in CUE_CHANNELS:
                     row = {"block": block, "condition": condition, "code": codes[condition],
                            "scope": scope, "group": name,
                            "sections": " ".join(str(s) for s in members), "channel": channel,

@@ -25,9 +25,9 @@ import numpy as np
 import pandas as pd
 from scipy import signal
 
-from analysis.load import StudyData
-from analysis.omi import CHANNELS
+from analysis.data.load import StudyData
 from analysis.rating_fits import planted_model
+from mca_runtime.motion import CUE_CHANNELS
 
 __all__ = ["CHECK_COLUMNS", "WEIGHT_TOLERANCE", "planted_checks", "planted_pmi"]
 
@@ -59,7 +59,7 @@ def planted_pmi(data: StudyData, participants: Sequence[str]) -> pd.DataFrame:
     for (participant, block, condition, _trial), rows in omi.groupby(
             ["participant", "block", "condition", "trial"], sort=False):
         weights, window, offset = planted_model(planted[participant])
-        o = np.abs(rows[list(CHANNELS)].to_numpy(dtype=float))
+        o = np.abs(rows[list(CUE_CHANNELS)].to_numpy(dtype=float))
         o = np.where(np.isfinite(o), o, 0.0)
         rating = signal.lfilter(np.full(window, 1.0 / window), [1.0], o @ weights) + offset
         per = values.setdefault((block, condition), {})

@@ -42,8 +42,7 @@ import numpy as np
 import pandas as pd
 
 from analysis._measures import mean_course
-from analysis.load import StudyData
-from analysis.omi import CHANNELS
+from analysis.data.load import StudyData
 from analysis.omi_report import mean_abs_omi
 from analysis.rating_model import (
     DEFAULT_N_MAX,
@@ -54,6 +53,7 @@ from analysis.rating_model import (
     fit_rating_model,
     leave_one_participant_out,
 )
+from mca_runtime.motion import CUE_CHANNELS
 
 __all__ = ["RM_C_POINTS", "RatingFits", "fit_study_models", "planted_model"]
 
@@ -61,7 +61,7 @@ RM_C_POINTS = RatingModel(tuple(10.0 * w for w in RM_C.weights), RM_C.window,
                           10.0 * RM_C.offset, "RM_C (Table 6.5, x10 for the 0-10 scale)")
 """RM_C with its weights and offset scaled from normalised ratings to the 0-10 scale."""
 SCALE_MAX = 10.0
-_WEIGHT_COLUMNS = [f"w_{c}" for c in CHANNELS]
+_WEIGHT_COLUMNS = [f"w_{c}" for c in CUE_CHANNELS]
 
 
 @dataclass(frozen=True)
@@ -113,7 +113,7 @@ def _trial_series(data: StudyData, block: str, participants: Sequence[str]):
     series, filled = [], 0
     for (participant, trial), rows in cr.groupby(["participant", "trial"], sort=False):
         own = omi.loc[(participant, trial)].reindex(rows["sample"])
-        item, n = _series(rows["cr"].to_numpy(), own[list(CHANNELS)].to_numpy(), participant,
+        item, n = _series(rows["cr"].to_numpy(), own[list(CUE_CHANNELS)].to_numpy(), participant,
                           str(rows["condition"].iloc[0]))
         if item is not None:
             series.append(item)
@@ -143,7 +143,7 @@ def _planted_rows(block: str, who: str, weights: np.ndarray, window: int, offset
                   fit: RatingModel, scale: np.ndarray, extra: dict) -> list[dict]:
     rows = []
     fitted = np.asarray(fit.weights)
-    for channel, planted, found in zip(CHANNELS, weights, fitted, strict=True):
+    for channel, planted, found in zip(CUE_CHANNELS, weights, fitted, strict=True):
         rows.append({"block": block, "participant": who, **extra, "quantity": f"w_{channel}",
                      "planted": planted, "fitted": found, "error": found - planted,
                      "relative_error": (found - planted) / planted if planted else np.nan})
@@ -182,7 +182,7 @@ def fit_study_models(data: StudyData, participants: Sequence[str], *,
                 continue
             omi = mean_abs_omi(data, block, condition, participants)
             item, filled = _series(course["mean"].to_numpy(),
-                                   omi[list(CHANNELS)].to_numpy(), "mean", condition)
+                                   omi[list(CUE_CHANNELS)].to_numpy(), "mean", condition)
             if item is not None:
                 mean_data[condition], mean_filled[condition] = item, filled
                 times[condition] = course["t"].to_numpy()[: item.rating.size]

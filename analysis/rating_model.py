@@ -38,11 +38,11 @@ from numpy.typing import ArrayLike
 from scipy import optimize, signal
 
 from analysis.exceptions import AnalysisInputError
-from analysis.omi import CHANNELS
+from mca_runtime.motion import CUE_CHANNELS
+from ratings.scale import RATING_SAMPLE_TIME
 
 __all__ = [
     "DEFAULT_N_MAX",
-    "RATING_SAMPLE_TIME",
     "RM_C",
     "CrossCheck",
     "LeaveOneOut",
@@ -58,8 +58,6 @@ __all__ = [
     "relative_deviation_rm",
 ]
 
-RATING_SAMPLE_TIME = 0.2
-"""Sample time of the rating model data [s] (5 Hz, ch. 6.6.4)."""
 DEFAULT_N_MAX = 10
 """Largest moving-average length of the grid search (ch. 6.6.4)."""
 
@@ -76,7 +74,7 @@ def _finite(value: np.ndarray, name: str, label: str) -> np.ndarray:
 
 def _omi_array(value: ArrayLike, label: str) -> np.ndarray:
     omi = np.array(value, dtype=float)
-    if omi.ndim != 2 or omi.shape[1] != len(CHANNELS) or omi.shape[0] == 0:
+    if omi.ndim != 2 or omi.shape[1] != len(CUE_CHANNELS) or omi.shape[0] == 0:
         raise AnalysisInputError(f"{label}: omi must have shape (M, 6), got {omi.shape}")
     return _finite(omi, "omi", label)
 
@@ -89,7 +87,7 @@ class RatedSeries:
     ----------
     omi : numpy.ndarray, shape (M, 6)
         OMI ``y_V - y_S`` in the channel order of :data:`analysis.omi.CHANNELS` [m/s², rad/s]
-        at 5 Hz, e.g. :func:`analysis.resample.block_mean` of the 100 Hz OMI. Signed or
+        at 5 Hz, e.g. :func:`analysis.data.resample.block_mean` of the 100 Hz OMI. Signed or
         absolute: the model takes |OMI| of these samples, as eq. 6.2 does.
     rating : numpy.ndarray, shape (M,)
         Rating at the same samples.
@@ -157,7 +155,7 @@ class RatingModel:
 
     def __post_init__(self) -> None:
         w = tuple(float(v) for v in self.weights)
-        if len(w) != len(CHANNELS) or not all(np.isfinite(w)) or min(w) < 0:
+        if len(w) != len(CUE_CHANNELS) or not all(np.isfinite(w)) or min(w) < 0:
             raise AnalysisInputError(
                 f"model {self.name!r}: weights must be 6 finite values ≥ 0, got {self.weights!r}"
             )
@@ -185,7 +183,7 @@ class RatingModel:
     def to_row(self) -> dict[str, object]:
         """Parameters as one flat row: ``model, N, C, w_f_x … w_omega_z``."""
         return {"model": self.name, "N": self.window, "C": self.offset,
-                **{f"w_{c}": w for c, w in zip(CHANNELS, self.weights, strict=True)}}
+                **{f"w_{c}": w for c, w in zip(CUE_CHANNELS, self.weights, strict=True)}}
 
 
 RM_C = RatingModel(
@@ -258,7 +256,7 @@ def _solve(factors: list[np.ndarray], offset: Offset) -> tuple[np.ndarray, float
     R = np.vstack(factors)
     A, b = R[:, :-1], R[:, -1]
     if offset == "free":
-        lower = np.r_[np.zeros(len(CHANNELS)), -np.inf]
+        lower = np.r_[np.zeros(len(CUE_CHANNELS)), -np.inf]
         x = optimize.lsq_linear(A, b, bounds=(lower, np.inf), method="bvls", tol=1e-12).x
         x[:-1] = np.maximum(x[:-1], 0.0)  # guard against a round-off -1e-17
     else:

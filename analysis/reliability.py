@@ -10,7 +10,7 @@ variables", ch. 7.5.1 — applied to α in the same way; the thesis does not say
 combined its two conditions). With two trials per condition the mean inter-item correlation
 is the Pearson correlation of ch. 8.7.1.
 
-The protocol's inclusion rule (:mod:`study.exclusion`: ``alpha``, ``interitem_r`` or
+The protocol's inclusion rule (:mod:`study.protocol.exclusion`: ``alpha``, ``interitem_r`` or
 ``pearson_r``) decides, with manual overrides first; its reason is kept. Overrides come from
 the protocol or are given to the analysis (the leader's visual inspection happens after the
 data are in, when the frozen protocol can no longer change); both are listed with their
@@ -31,8 +31,8 @@ from dataclasses import dataclass, replace
 import numpy as np
 import pandas as pd
 
+from analysis.data.load import StudyData
 from analysis.exceptions import StatisticsInputError, StudyDataError
-from analysis.load import StudyData
 from analysis.stats import cronbach_alpha, mean_interitem_correlation
 
 __all__ = ["Reliability", "assess_reliability", "merge_overrides", "parse_override"]
@@ -49,7 +49,7 @@ class Reliability:
         reason, category, needs_inspection, measure, conditions (used), trials.
     by_condition : DataFrame
         participant, condition, trials, samples, alpha, mean_interitem_r, note.
-    rules : study.exclusion.ExclusionRules
+    rules : study.protocol.exclusion.ExclusionRules
         The rule applied (with every override).
     overrides : DataFrame
         participant, include, reason, source (protocol or analysis).
@@ -67,8 +67,8 @@ class Reliability:
 
 
 def parse_override(text: str):
-    """Parse ``PARTICIPANT:include|exclude:REASON`` into a :class:`study.exclusion.Override`."""
-    from study.exclusion import Override
+    """Parse ``PARTICIPANT:include|exclude:REASON`` into an exclusion ``Override``."""
+    from study.protocol.exclusion import Override
 
     parts = text.split(":", 2)
     if len(parts) != 3 or parts[1] not in ("include", "exclude") or not parts[2].strip():
@@ -125,10 +125,10 @@ def assess_reliability(data: StudyData, overrides: Sequence = ()) -> Reliability
     Parameters
     ----------
     data : StudyData
-    overrides : sequence of study.exclusion.Override
+    overrides : sequence of study.protocol.exclusion.Override
         Decisions added by the analysis (``cuelab analyze --override``).
     """
-    from study.exclusion import decide_inclusion
+    from study.protocol.exclusion import decide_inclusion
 
     rules, override_frame = merge_overrides(data.protocol.exclusion, overrides)
     cr = data.cr

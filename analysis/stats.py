@@ -45,14 +45,14 @@ Conventions (implementations differ; these are fixed):
 
 from __future__ import annotations
 
-from analysis._correlation import (
+from analysis._stats.correlation import (
     describe,
     pearson,
     validity_correlation,
     zscore,
     zscore_differences,
 )
-from analysis._paired import (
+from analysis._stats.paired import (
     EXACT_WILCOXON_MAX_N,
     cohens_dz,
     lilliefors_p,
@@ -61,23 +61,24 @@ from analysis._paired import (
     rank_biserial_r,
     wilcoxon_signed_rank,
 )
-from analysis._reliability import cronbach_alpha, mean_interitem_correlation
-from analysis._repeated import (
+from analysis._stats.reliability import cronbach_alpha, mean_interitem_correlation
+from analysis._stats.repeated import (
     compare_conditions,
     friedman,
     posthoc_pairwise,
     repeated_measures_test,
     rm_anova,
 )
-from analysis._sphericity import mauchly
-from analysis._stat_results import (
+from analysis._stats.results import (
     ConditionComparison,
     CorrelationResult,
     Descriptives,
     HypothesisTestResult,
     PairwiseComparison,
     SphericityResult,
+    format_p,
 )
+from analysis._stats.sphericity import mauchly
 
 __all__ = [
     "EXACT_WILCOXON_MAX_N",
@@ -91,6 +92,7 @@ __all__ = [
     "compare_conditions",
     "cronbach_alpha",
     "describe",
+    "format_p",
     "friedman",
     "lilliefors_p",
     "mauchly",

@@ -1,29 +1,29 @@
 """The whole statistical analysis of a loaded study, in the order of the thesis chapters.
 
-:func:`analyze_study` runs, for the :class:`~analysis.load.StudyData` of a study folder:
+:func:`analyze_study` runs, for the :class:`~analysis.data.load.StudyData` of a study folder:
 reliability and inclusion (:mod:`analysis.reliability`), then with the included
 participants validity (:mod:`analysis.validity`), the tests between conditions
-(:mod:`analysis.rating_tests`), the OMI tables (:mod:`analysis.omi_report`), the rating model
+(:mod:`analysis.condition_tests`), the OMI tables (:mod:`analysis.omi_report`), the rating model
 (:mod:`analysis.rating_fits`) and, for synthetic participants, the checks against the planted
-truth (:mod:`analysis.planted`). :mod:`analysis.report` writes the result.
+truth (:mod:`analysis.planted`). :mod:`analysis.report.html` writes the result.
 """
 
 from __future__ import annotations
 
-import gc
 from dataclasses import dataclass, field
 
 import pandas as pd
 
 from analysis._background import Background
-from analysis.load import StudyData
+from analysis.condition_tests import ConditionTests, condition_tests
+from analysis.data.load import StudyData
 from analysis.omi_report import omi_pmi_correlation, omi_rms
 from analysis.planted import planted_checks
 from analysis.rating_fits import RatingFits, fit_study_models
 from analysis.rating_model import DEFAULT_N_MAX
-from analysis.rating_tests import ConditionTests, condition_tests
 from analysis.reliability import Reliability, assess_reliability
 from analysis.validity import validity
+from mca_runtime.process_tuning import frozen_gc, single_threaded_blas
 
 __all__ = ["AnalysisOptions", "StudyAnalysis", "analyze_study", "demographics"]
 
@@ -42,7 +42,7 @@ class AnalysisOptions:
         Rating-model offset C: ``free`` (default), ``zero`` (ch. 6.6.4) or ``nonnegative``.
     reference : str or None
         OMI reference condition for τ_OMI (default: the condition with the smallest OMI).
-    overrides : tuple of study.exclusion.Override
+    overrides : tuple of study.protocol.exclusion.Override
         Inclusion decisions added by the analysis.
     """
 
@@ -113,17 +113,12 @@ def analyze_study(data: StudyData, options: AnalysisOptions | None = None, *,
 
     options = options or AnalysisOptions()
     bar = tqdm(total=6, desc="analysis", unit="step", disable=not progress, leave=False)
-    from threadpoolctl import threadpool_limits
-
     # statsmodels' Holm procedure runs gc.collect(): spare it the loaded frames; the rating
-    # model's thousands of small QR factorisations are 2-10x slower with BLAS threads (more
-    # on a busy machine), so BLAS runs single-threaded here
-    gc.freeze()
+    # model's thousands of small QR factorisations are 2-10x slower with BLAS threads
     try:
-        with threadpool_limits(1):
+        with frozen_gc(), single_threaded_blas():
             return _analyze(data, options, bar)
     finally:
-        gc.unfreeze()
         bar.close()
 
 

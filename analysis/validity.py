@@ -33,8 +33,8 @@ import numpy as np
 import pandas as pd
 
 from analysis._measures import condition_matrix, mean_course, section_values, trial_values
+from analysis.data.load import StudyData
 from analysis.exceptions import StatisticsInputError
-from analysis.load import StudyData
 from analysis.stats import pearson, validity_correlation
 
 __all__ = ["VALIDITY_COLUMNS", "matched_conditions", "validity"]

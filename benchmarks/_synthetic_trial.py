@@ -13,9 +13,9 @@ from typing import Any
 import numpy as np
 
 from mca_runtime.motion import SimCommand, VehicleSample
-from ratings.inputs import PosthocRating, SectionRating
-from ratings.knob import Knob, KnobCalibration, SyntheticKnobSource
-from ratings.messages import (
+from ratings.inputs.knob import Knob, SyntheticKnobSource
+from ratings.inputs.leader_ratings import PosthocRating, SectionRating
+from ratings.recording.messages import (
     actuators_message,
     command_message,
     cues_message,
@@ -23,6 +23,7 @@ from ratings.messages import (
     event_message,
     vehicle_message,
 )
+from ratings.scale import KnobCalibration
 
 CALIBRATION = KnobCalibration(0.0, 4095.0)
 

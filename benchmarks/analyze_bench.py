@@ -1,13 +1,14 @@
 """Benchmark of ``cuelab analyze``: 30 participants × 9 trials × 5 min (target ≤ 30 s, 2 cores).
 
 The study folder is built once (``tests/analysis/planted_study.py``: study.db through the
-Study API, recordings through ``ratings.recorder.Recorder`` with every topic at 100 Hz — vehicle
-motion, command, cues, actuators, diagnostics, knob — as a computed run plus ratings has them,
-~18-20 MB per trial) into ``--dir`` and reused; the revision that built it is kept in the
+Study API, recordings through ``ratings.recording.recorder.Recorder`` with every topic at 100 Hz —
+vehicle motion, command, cues, actuators, diagnostics, knob — as a computed run plus ratings has
+them, ~18-20 MB per trial) into ``--dir`` and reused; the revision that built it is kept in the
 stamp file and printed, with the chunk layout of its recordings. Side by side:
 
-* baseline — ``ratings.reader.read_trials`` of the 270 recordings with 2 processes, analysis
-  topics only (what the analysis must read at least) and, with ``--all-topics``, all topics;
+* baseline — ``ratings.recording.reader.read_trials`` of the 270 recordings with 2 processes,
+  analysis topics only (what the analysis must read at least) and, with ``--all-topics``,
+  all topics;
 * ``cuelab analyze`` cold — the analysis cache ``DIR/.cache/analysis`` removed first, so
   every recording is read, hashed and derived (numba's one-time compile done before, not
   timed); ``--repeat`` times, alternating with
@@ -44,8 +45,8 @@ sys.path.insert(0, str(ROOT))
 
 from _revision import export_revision  # noqa: E402
 
-from analysis._trial_data import ANALYSIS_TOPICS  # noqa: E402
-from ratings.reader import read_trials  # noqa: E402
+from analysis.data.trial_data import ANALYSIS_TOPICS  # noqa: E402
+from ratings.recording.reader import read_trials  # noqa: E402
 
 _BUILD = """
 import sys
@@ -90,7 +91,7 @@ def describe(folder: Path, files: list[Path]) -> str:
     """Who built the study, and the chunk layout of its first recording."""
     from mcap.reader import make_reader
 
-    from ratings.topics import TOPICS
+    from ratings.recording.topics import TOPICS
 
     stamp = next(folder.glob("built-*")).read_text().split("\n")
     built_by = next((line for line in stamp if line.startswith("revision")), "revision unknown")
@@ -117,7 +118,7 @@ def analyze(study: Path, out: Path, source: Path = ROOT) -> tuple[float, str]:
 
 def _warm_up(source: Path, recording: Path) -> None:
     """Read one recording with the tree at ``source`` (numba's one-time compile, not timed)."""
-    code = "import sys; from analysis._trial_data import read_trial; read_trial(sys.argv[1])"
+    code = "import sys; from analysis.data.trial_data import read_trial; read_trial(sys.argv[1])"
     subprocess.run([sys.executable, "-c", code, str(recording)], cwd="/",
                    env=dict(os.environ, PYTHONPATH=str(source)), check=True)
 

@@ -17,12 +17,12 @@ import time
 import numpy as np
 
 import protocols
-from mca_runtime import course_motion
-from mca_runtime.course_file import load_course
-from mca_runtime.course_geometry import centreline
-from mca_runtime.driver_variants import variant_motion
-from mca_runtime.manoeuvres import list_manoeuvres
-from mca_runtime.smartphone_drive import read_smartphone_drive
+from mca_runtime.manoeuvres import generator as course_motion
+from mca_runtime.manoeuvres.catalogue import list_manoeuvres
+from mca_runtime.manoeuvres.course_file import load_course
+from mca_runtime.manoeuvres.driver_variants import variant_motion
+from mca_runtime.manoeuvres.geometry import centreline
+from mca_runtime.manoeuvres.smartphone_drive import read_smartphone_drive
 
 
 def median_time(function, repeats: int = 5) -> float:

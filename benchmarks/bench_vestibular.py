@@ -10,8 +10,8 @@ import time
 import numpy as np
 from scipy import signal
 
-from mca_runtime.vestibular import MPC_OTOLITH, SEMI_1
-from mca_runtime.vestibular_dynamics import VestibularFilter, discretize, perceive
+from mca_runtime.vestibular.dynamics import VestibularFilter, discretize, perceive
+from mca_runtime.vestibular.models import MPC_OTOLITH, SEMI_1
 
 N = 30000  # a 5-min trial at 100 Hz
 DT = 0.01

@@ -1,6 +1,6 @@
 """Exact Wilcoxon p with tied ranks: cuelab's convolution vs SciPy's explicit enumeration.
 
-Why ``analysis._paired._exact_p_tied`` exists: SciPy's exact null distribution assumes
+Why ``analysis._stats.paired._exact_p_tied`` exists: SciPy's exact null distribution assumes
 untied ranks; with ties its only exact option is ``PermutationMethod`` over all 2^n sign
 flips. Both give the same p (asserted here); the script prints the time per call.
 

@@ -30,13 +30,13 @@ import time
 import numpy as np
 from tqdm import tqdm
 
-from mca_runtime.bridge import Bridge
-from mca_runtime.bridge_config import BridgeConfig
-from mca_runtime.emulator import Emulator
-from mca_runtime.emulator_config import EmulatorConfig
-from mca_runtime.manoeuvres import load_manoeuvre
+from mca_runtime.emulator.config import EmulatorConfig
+from mca_runtime.emulator.server import Emulator
+from mca_runtime.link.bridge import Bridge
+from mca_runtime.link.config import BridgeConfig
+from mca_runtime.manoeuvres.catalogue import load_manoeuvre
 from mca_runtime.motion import SAMPLE_TIME, SimCommand
-from mca_runtime.simulator import load_simulator
+from mca_runtime.simulator.definition import load_simulator
 
 _CLI = "import sys, cuelab.cli; sys.exit(cuelab.cli.main())"
 _ECHO = """

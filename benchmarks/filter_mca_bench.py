@@ -28,12 +28,12 @@ import time
 
 import numpy as np
 
-from mca_runtime.actuators import actuator_sample
-from mca_runtime.filter_mca import make_filter_mca
-from mca_runtime.kinematics import cues_sample
-from mca_runtime.manoeuvres import load_manoeuvre
-from mca_runtime.simulator import load_simulator
-from mca_runtime.workspace import check_sample
+from mca_runtime.filter.mca import make_filter_mca
+from mca_runtime.manoeuvres.catalogue import load_manoeuvre
+from mca_runtime.simulator.actuators import actuator_sample
+from mca_runtime.simulator.definition import load_simulator
+from mca_runtime.simulator.kinematics import cues_sample
+from mca_runtime.simulator.workspace import check_sample
 
 _CASES = {"filt": {}, "filt ch4.4": {"preset": "ch4.4"}, "filt scaling=1": {"scaling": "1"}}
 

@@ -30,13 +30,13 @@ from pathlib import Path
 
 import numpy as np
 
-from mca_runtime.kinematics import cues
-from mca_runtime.manoeuvres import load_manoeuvre
+from mca_runtime.hybrid.reference_db import build_reference, save_reference
+from mca_runtime.manoeuvres.catalogue import load_manoeuvre
 from mca_runtime.mca import make_mca
 from mca_runtime.motion import SimMotion
-from mca_runtime.reference_db import build_reference, save_reference
-from mca_runtime.simulator import load_simulator
-from mca_runtime.workspace import check_workspace
+from mca_runtime.simulator.definition import load_simulator
+from mca_runtime.simulator.kinematics import cues
+from mca_runtime.simulator.workspace import check_workspace
 
 _CHANNELS = ("f_x", "f_y", "f_z", "omega_x", "omega_y", "omega_z")
 
@@ -70,7 +70,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--json", action="store_true")
     args = parser.parse_args(argv)
-    from mca_runtime.hybrid_mca import parse_drivers
+    from mca_runtime.hybrid.mca import parse_drivers
 
     definition = load_simulator("dim")
     drivers = parse_drivers(args.drivers)

@@ -5,9 +5,9 @@ into columns. This benchmark takes every message of one 5-minute trial (the
 ``reader_bench.py`` files, written by the recorder) and times, per topic, in one process on
 one core:
 
-* ``reader``  — what the reader does: :func:`ratings._decode.decode_topic`, i.e. the compiled
-  decoder (:mod:`ratings._numeric_json`, the messages joined first) with its checks, else
-  msgspec;
+* ``reader``  — what the reader does: :func:`ratings.recording._decode.decode_topic`, i.e. the
+  compiled decoder (:mod:`ratings.recording._numeric_json`, the messages joined first) with
+  its checks, else msgspec;
 * ``structs`` — the reader with the compiled decoder switched off: msgspec into typed
   structs with the schema checks, then float columns;
 * ``msgspec`` — ``msgspec.json.decode`` of every message into Python objects, no columns, no
@@ -45,7 +45,7 @@ TOPICS = ("/vehicle/motion", "/sim/command", "/sim/cues", "/sim/actuators",
 
 
 def _payloads(path: Path) -> dict[str, list[bytes]]:
-    from ratings._mcap_scan import scan_mcap
+    from ratings.recording._scan import scan_mcap
 
     with open(path, "rb") as stream:
         scan = scan_mcap(stream.read())
@@ -66,9 +66,9 @@ def _parsers() -> dict[str, Callable[[str, list[bytes]], Callable[[], object]]]:
     import msgspec
     import pyarrow.json as pa_json
 
-    from ratings import _decode
-    from ratings._decode import decode_topic
-    from ratings.topics import TOPICS as KNOWN
+    from ratings.recording import _decode
+    from ratings.recording._decode import decode_topic
+    from ratings.recording.topics import TOPICS as KNOWN
 
     decode = msgspec.json.Decoder().decode
     arrow_options = pa_json.ReadOptions(use_threads=False, block_size=1 << 26)

@@ -17,10 +17,10 @@ import time
 
 import numpy as np
 
-from mca_runtime.actuators import actuator_sample, actuator_states
-from mca_runtime.kinematics import angular_velocity, cues_sample, specific_force
-from mca_runtime.simulator import load_simulator
-from mca_runtime.workspace import check_sample, check_workspace
+from mca_runtime.simulator.actuators import actuator_sample, actuator_states
+from mca_runtime.simulator.definition import load_simulator
+from mca_runtime.simulator.kinematics import angular_velocity, cues_sample, specific_force
+from mca_runtime.simulator.workspace import check_sample, check_workspace
 
 
 def _commands(definition, n, seed=0):

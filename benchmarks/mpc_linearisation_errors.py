@@ -22,11 +22,11 @@ import sys
 import numpy as np
 from tqdm import tqdm
 
-from mca_runtime.actuators import actuator_states
-from mca_runtime.manoeuvres import load_manoeuvre
+from mca_runtime.manoeuvres.catalogue import load_manoeuvre
 from mca_runtime.mca import make_mca
-from mca_runtime.mpc_model import KIN, dof_acceleration, dof_position, dof_velocity
-from mca_runtime.simulator import load_simulator
+from mca_runtime.mpc.model import KIN, dof_acceleration, dof_position, dof_velocity
+from mca_runtime.simulator.actuators import actuator_states
+from mca_runtime.simulator.definition import load_simulator
 
 
 def main() -> None:

@@ -44,10 +44,10 @@ import numpy as np
 from threadpoolctl import threadpool_limits
 from tqdm import tqdm
 
-from mca_runtime.manoeuvres import load_manoeuvre
+from mca_runtime.manoeuvres.catalogue import load_manoeuvre
 from mca_runtime.mca import make_mca
-from mca_runtime.qp_backends import DaqpBackend, OsqpBackend, QpProblem
-from mca_runtime.simulator import load_simulator
+from mca_runtime.mpc.backends import DaqpBackend, OsqpBackend, QpProblem
+from mca_runtime.simulator.definition import load_simulator
 
 SOLVERS = ("daqp", "daqp-ldp", "daqp-direct", "osqp", "qpoases", "quadprog")
 

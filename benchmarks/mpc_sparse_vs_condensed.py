@@ -1,6 +1,6 @@
 """Sparse (non-condensed) vs condensed MPC formulation: cost per step, same objective.
 
-The MCA uses the condensed QP (:mod:`mca_runtime.mpc_qp`). This script builds the sparse
+The MCA uses the condensed QP (:mod:`mca_runtime.mpc.qp`). This script builds the sparse
 form of the same objective (eq. 5.37) for the recorded steps of an MCA_MPC run: the 26
 states of every prediction step and the Hu inputs are variables, the dynamics
 ``x_{i+1} = A_d x_i + B̄_d (M u_i + [0; c; 0])`` are equality rows (their values change with
@@ -27,12 +27,12 @@ from scipy import sparse
 from threadpoolctl import threadpool_limits
 from tqdm import tqdm
 
-from mca_runtime.manoeuvres import load_manoeuvre
+from mca_runtime.manoeuvres.catalogue import load_manoeuvre
 from mca_runtime.mca import make_mca
-from mca_runtime.mpc_model import N_INPUT, N_OUTPUT, N_STATE, N_VIRTUAL
-from mca_runtime.mpc_qp import vehicle_maps
-from mca_runtime.qp_backends import DaqpBackend, QpProblem
-from mca_runtime.simulator import load_simulator
+from mca_runtime.mpc.backends import DaqpBackend, QpProblem
+from mca_runtime.mpc.model import N_INPUT, N_OUTPUT, N_STATE, N_VIRTUAL
+from mca_runtime.mpc.qp import vehicle_maps
+from mca_runtime.simulator.definition import load_simulator
 
 
 class SparseMpc:

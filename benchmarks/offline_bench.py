@@ -21,12 +21,12 @@ import time
 
 import numpy as np
 
-from mca_runtime.kinematics import cues
-from mca_runtime.manoeuvres import load_manoeuvre
+from mca_runtime.manoeuvres.catalogue import load_manoeuvre
 from mca_runtime.mca import MCA_FACTORIES, make_mca, run_streaming
-from mca_runtime.offline_mca import OfflineMcaConfig, solve_offline, vehicle_reference
-from mca_runtime.simulator import load_simulator
-from mca_runtime.workspace import check_workspace
+from mca_runtime.offline.mca import OfflineMcaConfig, solve_offline, vehicle_reference
+from mca_runtime.simulator.definition import load_simulator
+from mca_runtime.simulator.kinematics import cues
+from mca_runtime.simulator.workspace import check_workspace
 
 _CHANNELS = ("f_x", "f_y", "f_z", "omega_x", "omega_y", "omega_z")
 

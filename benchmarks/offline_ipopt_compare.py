@@ -4,7 +4,7 @@ Both solve the *same* discretised problem (eq. 4.6 at 100 Hz on a manoeuvre exce
 D.5 weights by default, DoF and nonlinear actuator limits with the same margin), formulated
 independently:
 
-* cuelab (:mod:`mca_runtime.offline_ipm`): spline coefficients as variables (the Euler
+* cuelab (:mod:`mca_runtime.offline.ipm`): spline coefficients as variables (the Euler
   relations hold by construction), banded Gauss-Newton primal-dual interior point;
 * CasADi/IPOPT: the thesis' multiple-shooting form — the 27 DoF positions, velocities and
   accelerations of every sample as variables, the discrete integration relations as
@@ -13,10 +13,10 @@ independently:
   nonlinear constraints, exact Hessian by CasADi's algorithmic differentiation, MUMPS.
 
 The cues and actuator states are built by the same kernels
-(:func:`~mca_runtime.kinematics.cues_terms`, :func:`~mca_runtime.actuators.actuator_terms`),
-evaluated on CasADi symbols. Prints both objectives (re-evaluated by the same function), the
-constraint violations checked by :func:`~mca_runtime.workspace.check_workspace`, and the
-wall times.
+(:func:`~mca_runtime.simulator.kinematics.cues_terms`,
+:func:`~mca_runtime.simulator.actuators.actuator_terms`), evaluated on CasADi symbols. Prints both
+objectives (re-evaluated by the same function), the constraint violations checked by
+:func:`~mca_runtime.simulator.workspace.check_workspace`, and the wall times.
 
 Needs the optional ``bench`` extra: ``pip install -c constraints.txt casadi``.
 
@@ -36,14 +36,14 @@ from types import SimpleNamespace
 
 import numpy as np
 
-from mca_runtime.actuators import actuator_terms
-from mca_runtime.kinematics import cues_terms
-from mca_runtime.manoeuvres import load_manoeuvre
+from mca_runtime.manoeuvres.catalogue import load_manoeuvre
 from mca_runtime.motion import N_DOF, SAMPLE_TIME
-from mca_runtime.offline_ipm import IpmSettings, solve_ipm
-from mca_runtime.offline_ocp import load_offline_weights, objective, offline_problem
-from mca_runtime.simulator import load_simulator
-from mca_runtime.workspace import check_workspace
+from mca_runtime.offline.ipm import IpmSettings, solve_ipm
+from mca_runtime.offline.ocp import load_offline_weights, objective, offline_problem
+from mca_runtime.simulator.actuators import actuator_terms
+from mca_runtime.simulator.definition import load_simulator
+from mca_runtime.simulator.kinematics import cues_terms
+from mca_runtime.simulator.workspace import check_workspace
 
 
 def solve_ipopt(problem, tolerance: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, dict]:

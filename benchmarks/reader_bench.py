@@ -48,8 +48,8 @@ MODES = ("one", "two", "analysis")
 def make_trials(folder: Path, seconds: float) -> list[Path]:
     from _synthetic_trial import CALIBRATION, trial_messages
 
-    from ratings.metadata import TrialMetadata
-    from ratings.recorder import Recorder
+    from ratings.recording.metadata import TrialMetadata
+    from ratings.recording.recorder import Recorder
 
     folder.mkdir(parents=True, exist_ok=True)
     paths = [folder / f"{k + 1:02d}_trial.mcap" for k in range(TRIALS)]
@@ -72,7 +72,7 @@ def baseline(path: Path) -> float:
     import pandas as pd
     from mcap.reader import make_reader
 
-    from ratings.topics import TOPICS, json_schema
+    from ratings.recording.topics import TOPICS, json_schema
 
     start = time.perf_counter()
     validators = {name: fastjsonschema.compile(json_schema(t)) for name, t in TOPICS.items()}
@@ -89,8 +89,8 @@ def baseline(path: Path) -> float:
 
 def measure(paths: list[Path], mode: str) -> tuple[float, float]:
     """Wall time [s] of one run of ``mode``, and the CPU time of this process [s]."""
-    from analysis._trial_data import ANALYSIS_TOPICS
-    from ratings.reader import read_recording, read_trials
+    from analysis.data.trial_data import ANALYSIS_TOPICS
+    from ratings.recording.reader import read_recording, read_trials
 
     runs = {
         "one": lambda: [read_recording(p) for p in paths],
@@ -105,7 +105,7 @@ def measure(paths: list[Path], mode: str) -> tuple[float, float]:
 def _measure_main(paths: list[Path], mode: str) -> None:
     """Child process: warm up, run ``mode`` once, print the times as JSON."""
     import ratings
-    from ratings.reader import read_recording
+    from ratings.recording.reader import read_recording
 
     start = time.perf_counter()
     read_recording(paths[0])  # decoder construction, numba's start (imports: before start)
@@ -148,7 +148,7 @@ def main() -> None:
     if args.measure:
         _measure_main(paths, args.measure)
         return
-    from ratings.reader import read_recording
+    from ratings.recording.reader import read_recording
 
     messages = sum(sum(len(df) for df in read_recording(p).topics.values()) for p in paths)
     size = sum(p.stat().st_size for p in paths) / 1e6

@@ -26,8 +26,8 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).parent))
 from _synthetic_trial import CALIBRATION, trial_messages
 
-from ratings.metadata import TrialMetadata
-from ratings.recorder import Recorder
+from ratings.recording.metadata import TrialMetadata
+from ratings.recording.recorder import Recorder
 
 
 def run(messages: list, path: Path, writer_thread: bool, speedup: float) -> dict:

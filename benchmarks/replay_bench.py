@@ -31,8 +31,8 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from ratings.reader import read_recording
-from ratings.replay import REPLAY_TOPICS, ReplayOptions, open_trials, replay
+from ratings.recording.reader import read_recording
+from ratings.replay.rerun import REPLAY_TOPICS, ReplayOptions, open_trials, replay
 from tests.ratings.replay_trial import write_trial
 
 

@@ -23,7 +23,7 @@ job times:
 The load average and the steal time (``/proc/stat``) over the run are printed because the
 machine is shared and virtual. Run each variant several times: the stalls come in bursts.
 ``--cpu-latency-us N`` holds a PM QoS CPU wake-up latency request during the run
-(:mod:`mca_runtime.cpu_wakeup`; 0 = idle CPUs poll instead of halting); comparing runs with
+(:mod:`mca_runtime.process_tuning`; 0 = idle CPUs poll instead of halting); comparing runs with
 and without it shows how much of the lateness is the wake-up of halted virtual CPUs.
 
 Usage::
@@ -45,11 +45,11 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-import mca_runtime.runner as runner
-from mca_runtime.cpu_wakeup import cpu_wakeup_latency
-from mca_runtime.manoeuvres import load_manoeuvre
+import mca_runtime.realtime.runner as runner
+from mca_runtime.manoeuvres.catalogue import load_manoeuvre
 from mca_runtime.mca import make_mca
-from mca_runtime.simulator import load_simulator
+from mca_runtime.process_tuning import cpu_wakeup_latency
+from mca_runtime.simulator.definition import load_simulator
 
 
 class InlineExecutor:

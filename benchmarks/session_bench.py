@@ -18,7 +18,7 @@ computed once and cached in DIR/motion, as every session does):
    * synthetic rating: the participant's CR of the whole drive (planted model, knob);
 3. **sessions** — whole ch7 participants (training 2 × 2 min + 9 × 5 min) with ``--fast``:
    ``--participants`` one at a time, and ``--parallel`` of them ``--processes`` at a time
-   (:func:`study.batch.run_synthetic_sessions`); recording size per 5-minute trial.
+   (:func:`study.session.batch.run_synthetic_sessions`); recording size per 5-minute trial.
 
 Run the same script on a checkout of the code before a change to compare whole sessions
 (the component rows of paths that no longer exist are then missing).
@@ -46,18 +46,18 @@ from pathlib import Path
 
 import numpy as np
 
-from mca_runtime.actuators import actuator_states
-from mca_runtime.bridge import Bridge
-from mca_runtime.bridge_config import BridgeConfig
-from mca_runtime.emulator import Emulator
-from mca_runtime.emulator_config import EmulatorConfig
-from mca_runtime.kinematics import cues
-from mca_runtime.manoeuvres import load_manoeuvre
+from mca_runtime.emulator.config import EmulatorConfig
+from mca_runtime.emulator.server import Emulator
+from mca_runtime.link.bridge import Bridge
+from mca_runtime.link.config import BridgeConfig
+from mca_runtime.manoeuvres.catalogue import load_manoeuvre
 from mca_runtime.mca import make_mca, run_streaming
-from mca_runtime.simulator import load_simulator
-from mca_runtime.workspace import check_workspace
-from ratings.knob import Knob, SyntheticKnobSource
-from ratings.messages import (
+from mca_runtime.simulator.actuators import actuator_states
+from mca_runtime.simulator.definition import load_simulator
+from mca_runtime.simulator.kinematics import cues
+from mca_runtime.simulator.workspace import check_workspace
+from ratings.inputs.knob import Knob, SyntheticKnobSource
+from ratings.recording.messages import (
     actuators_columns,
     actuators_message,
     command_columns,
@@ -67,16 +67,20 @@ from ratings.messages import (
     vehicle_columns,
     vehicle_message,
 )
-from ratings.metadata import TrialMetadata
-from ratings.recorder import Recorder
-from ratings.run_recording import record_run
-from ratings.topics import ACTUATORS, COMMAND, CONTINUOUS, CUES, VEHICLE
-from study._emulator_process import EmulatorProcess
-from study.batch import run_synthetic_sessions
-from study.folder import Study
-from study.session import LOCKSTEP_BLOCK, SessionOptions, prepare_study_motions
-from study.synthetic import SyntheticTrial, draw_demographics, draw_planted, omi_channels
-from study.trial_run import knob_calibration
+from ratings.recording.metadata import TrialMetadata
+from ratings.recording.recorder import Recorder
+from ratings.recording.run_recording import record_run
+from ratings.recording.topics import ACTUATORS, COMMAND, CONTINUOUS, CUES, VEHICLE
+from study.session.batch import run_synthetic_sessions
+from study.session.emulator_process import EmulatorProcess
+from study.session.runner import LOCKSTEP_BLOCK, SessionOptions, prepare_study_motions
+from study.store.folder import Study
+from study.synthetic.participant import (
+    SyntheticTrial,
+    draw_demographics,
+    draw_planted,
+    omi_channels,
+)
 
 
 def _cpu() -> float:
@@ -213,7 +217,7 @@ def main() -> int:
     n = vehicle.n
     with Study.open(args.folder) as study:
         planted = draw_planted(study.seed, "BENCH", study.protocol.knob)
-        calibration = knob_calibration(study)
+        calibration = study.protocol.knob
     per_sample = {}
     with Timer() as rating:
         trial = SyntheticTrial(planted, 7, 1, 1, n)

@@ -4,5 +4,3 @@ The science lives in the packages below it (dependencies point downwards only)::
 
     cuelab (CLI, demo) → analysis → study → ratings → mca_runtime
 """
-
-__version__ = "0.1.0"

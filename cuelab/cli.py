@@ -12,10 +12,11 @@ import pkgutil
 import sys
 from collections.abc import Sequence
 from importlib import import_module
+from importlib.metadata import version
 from types import ModuleType
 
 from analysis.exceptions import AnalysisError
-from cuelab import __version__
+from mca_runtime.cli.registry import CommandRegistry
 from mca_runtime.exceptions import McaRuntimeError
 from ratings.exceptions import RatingsError
 from study.exceptions import StudyError
@@ -30,46 +31,6 @@ USER_ERRORS: tuple[type[Exception], ...] = (
 
 EXIT_USER_ERROR = 2
 EXIT_INTERRUPTED = 130
-
-
-GROUP_HELP: dict[str, str] = {
-    "manoeuvre": "list, show and export shipped and imported manoeuvres",
-    "sim": "simulator definitions and the simulator emulator",
-    "mca": "compute simulator motion with a motion cueing algorithm; benchmark it",
-    "recording": "inspect trial recordings (MCAP)",
-    "study": "create study folders; show plans, balance and progress",
-    "participant": "enrol participants",
-    "session": "run or resume a participant's session",
-}
-"""Command groups and their one-line help; packages add sub-commands to them by name."""
-
-
-class CommandRegistry:
-    """What packages register their commands on (``register(commands)`` in each ``cli``).
-
-    Parameters
-    ----------
-    subparsers : argparse._SubParsersAction
-        The top-level sub-command action of the ``cuelab`` parser.
-    """
-
-    def __init__(self, subparsers: argparse._SubParsersAction) -> None:
-        self._subparsers = subparsers
-        self._groups: dict[str, argparse._SubParsersAction] = {}
-
-    def group(self, name: str) -> argparse._SubParsersAction:
-        """Return the sub-command action of group ``name`` (one of :data:`GROUP_HELP`)."""
-        if name not in self._groups:
-            help_ = GROUP_HELP[name]
-            parser = self._subparsers.add_parser(name, help=help_, description=help_)
-            self._groups[name] = parser.add_subparsers(
-                title=f"{name} commands", metavar="COMMAND", required=True
-            )
-        return self._groups[name]
-
-    def command(self, name: str, **kwargs: object) -> argparse.ArgumentParser:
-        """Add a top-level command without sub-commands (``demo``, ``replay``, ``analyze``)."""
-        return self._subparsers.add_parser(name, **kwargs)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -88,21 +49,25 @@ def build_parser() -> argparse.ArgumentParser:
             "replay it, and produce the statistics report."
         ),
     )
-    parser.add_argument("--version", action="version", version=f"cuelab {__version__}")
+    parser.add_argument("--version", action="version", version=f"cuelab {version('cuelab')}")
+    packages = (mca_runtime.cli, ratings.cli, study.cli, analysis.cli)
     commands = CommandRegistry(
-        parser.add_subparsers(title="commands", metavar="COMMAND", required=True)
+        parser.add_subparsers(title="commands", metavar="COMMAND", required=True),
+        {name: help_ for package in packages for name, help_ in package.GROUPS.items()},
     )
     cuelab.demo.register(commands)
-    for package in (mca_runtime.cli, ratings.cli, study.cli, analysis.cli):
+    for package in packages:
         _register_package(package, commands)
     return parser
 
 
 def _register_package(package: ModuleType, commands: CommandRegistry) -> None:
-    """Register every public module of a package's ``cli`` package (sorted by name)."""
+    """Register every public module of a ``cli`` package that has ``register`` (by name)."""
     names = sorted(m.name for m in pkgutil.iter_modules(package.__path__) if m.name[0] != "_")
     for name in names:
-        import_module(f"{package.__name__}.{name}").register(commands)
+        module = import_module(f"{package.__name__}.{name}")
+        if hasattr(module, "register"):
+            module.register(commands)
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -11,9 +11,9 @@ What it does, in the study folder ``--out`` (default ``./cuelab-demo``):
 3. the open-loop motions of MCA_MPC and MCA_OFF on the course of Table 6.1, computed once
    (in parallel, one process each) into ``DIR/motion/``;
 4. ``--participants`` synthetic participants (``D01`` …) enrolled with planted rating models
-   (:mod:`study.synthetic`), their sessions run against the emulated simulator faster than
-   real time (``session run --synthetic --fast``; two at a time,
-   :func:`study.batch.run_synthetic_sessions`), every trial recorded;
+   (:mod:`study.synthetic.participant`), their sessions run against the emulated simulator faster
+   than real time (``session run --synthetic --fast``; two at a time,
+   :func:`study.session.batch.run_synthetic_sessions`), every trial recorded;
 5. ``cuelab analyze``: the report in ``DIR/report/``;
 6. the report's conclusions checked against the planted truth
    (:mod:`analysis.planted`): the condition with the smallest planted PMI ranks best, the
@@ -32,8 +32,10 @@ import time
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+from study.store.states import ParticipantStatus, SessionEnd
+
 if TYPE_CHECKING:
-    from cuelab.cli import CommandRegistry
+    from mca_runtime.cli.registry import CommandRegistry
 
 __all__ = ["PROTOCOL", "register", "run"]
 
@@ -74,7 +76,7 @@ def _say(text: str) -> None:
 
 def _open_study(out: Path, seed: int):
     from study.exceptions import StudyFolderError
-    from study.folder import Study
+    from study.store.folder import Study
 
     if (out / "study.db").is_file():
         study = Study.open(out)
@@ -90,14 +92,14 @@ def _open_study(out: Path, seed: int):
 
 def _stand_in_motion(study) -> None:
     """Record the MCA_BM stand-in motion file (module docstring, step 2) if it is missing."""
-    from mca_runtime.actuators import actuator_states
-    from mca_runtime.kinematics import cues
-    from mca_runtime.manoeuvres import load_manoeuvre
+    from mca_runtime.manoeuvres.catalogue import load_manoeuvre
     from mca_runtime.mca import make_mca, run_streaming
-    from mca_runtime.simulator import load_simulator
-    from mca_runtime.workspace import check_workspace
-    from ratings.metadata import TrialMetadata
-    from ratings.run_recording import record_run
+    from mca_runtime.simulator.actuators import actuator_states
+    from mca_runtime.simulator.definition import load_simulator
+    from mca_runtime.simulator.kinematics import cues
+    from mca_runtime.simulator.workspace import check_workspace
+    from ratings.recording.metadata import TrialMetadata
+    from ratings.recording.run_recording import record_run
 
     for condition, path in study.missing_motion_files():
         manoeuvre = next(b.manoeuvre for b in study.protocol.blocks if condition in b.conditions)
@@ -118,10 +120,10 @@ def _stand_in_motion(study) -> None:
 
 
 def _prepare_one(job: tuple[Path, str, str]) -> str:
-    from mca_runtime.manoeuvres import load_manoeuvre
-    from mca_runtime.simulator import load_simulator
-    from study.folder import Study
-    from study.motion_prep import prepare_motion
+    from mca_runtime.manoeuvres.catalogue import load_manoeuvre
+    from mca_runtime.simulator.definition import load_simulator
+    from study.session.motions import prepare_motion
+    from study.store.folder import Study
 
     directory, condition, manoeuvre = job
     with Study.open(directory) as study:
@@ -132,7 +134,7 @@ def _prepare_one(job: tuple[Path, str, str]) -> str:
 
 def _prepare_motions(study, processes: int) -> None:
     """Compute every open-loop motion of the protocol once, one process per condition."""
-    from study.motion_prep import cache_path
+    from study.session.motions import cache_path
 
     pairs = set()
     for phase in study.protocol.phases:
@@ -162,7 +164,7 @@ def _prepare_motions(study, processes: int) -> None:
 
 
 def _enrol(study, count: int) -> list[str]:
-    from study.synthetic import draw_demographics, draw_planted
+    from study.synthetic.participant import draw_demographics, draw_planted
 
     known = {p.id for p in study.participants()}
     ids = [f"D{k + 1:02d}" for k in range(count)]
@@ -177,10 +179,11 @@ def _enrol(study, count: int) -> list[str]:
 def _run_sessions(study, ids: list[str], processes: int) -> list:
     from tqdm import tqdm
 
-    from study.batch import run_synthetic_sessions
-    from study.session import SessionOptions
+    from study.session.batch import run_synthetic_sessions
+    from study.session.runner import SessionOptions
 
-    todo = [p for p in ids if study.participant(p).status not in ("completed", "dropped_out")]
+    ended = (ParticipantStatus.COMPLETED, ParticipantStatus.DROPPED_OUT)
+    todo = [p for p in ids if study.participant(p).status not in ended]
     options = SessionOptions(synthetic=True, fast=True, progress=False)
     results = []
     with tqdm(total=len(ids), initial=len(ids) - len(todo), desc="sessions", unit="participant",
@@ -205,8 +208,8 @@ def _checks_text(checks) -> list[str]:
 
 def run(args: argparse.Namespace) -> int:
     """Run the demo (see the module docstring); 0 if the planted truth is recovered."""
-    from analysis.load import load_study
-    from analysis.report import write_report
+    from analysis.data.load import load_study
+    from analysis.report.html import write_report
     from analysis.study_analysis import analyze_study
     from study.exceptions import StudyFolderError
 
@@ -229,7 +232,7 @@ def run(args: argparse.Namespace) -> int:
         results = _run_sessions(study, ids, args.processes)
         times["sessions"] = time.perf_counter() - start - sum(times.values())
     for result in results:
-        if result.stopped not in ("completed", "dropped_out"):
+        if result.stopped not in (SessionEnd.COMPLETED, SessionEnd.DROPPED_OUT):
             _say(f"  {result.participant}: stopped ({result.stopped}); run the demo again to "
                  "continue")
     _say("3/4 analysis")
@@ -241,7 +244,7 @@ def run(args: argparse.Namespace) -> int:
     _say("4/4 conclusions against the planted truth")
     for line in _checks_text(analysis.checks):
         _say(line)
-    dropped = list(people.loc[people["status"] == "dropped_out", "participant"])
+    dropped = list(people.loc[people["status"] == ParticipantStatus.DROPPED_OUT, "participant"])
     _say(f"\nparticipants: {int(people['analysed'].sum())} analysed, "
          f"{len(analysis.included)} included after reliability"
          + (f", dropped out: {' '.join(dropped)}" if dropped else ""))

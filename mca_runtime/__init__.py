@@ -1,8 +1,15 @@
-"""mca_runtime: the simulator and the motion cueing.
+"""mca_runtime: the simulator and the motion cueing. Knows nothing of studies or ratings.
 
-Simulator model (kinematics, inverse/direct kinematics, workspace), vestibular models,
-manoeuvre generation and import, the MCAs (filter, MPC, offline optimal, hybrid), the 100 Hz
-real-time runner and the simulator bridge. Knows nothing of studies or ratings.
+Subpackages, each above the ones it may import (``lint-imports`` checks it)::
+
+    cli                                   the manoeuvre, sim and mca commands
+    realtime | emulator | hybrid          100 Hz runner and bench; emulated simulator; MCA_HYB
+    filter | mpc | offline                MCA_FILT, MCA_MPC/MCA_OPT, MCA_OFF (independent)
+    link | manoeuvres                     the simulator link (UDP); courses and recorded drives
+    mca                                   the interface every MCA implements, its registry
+    vestibular | simulator | process_tuning
+    motion                                the motion containers every part shares
+    exceptions
 
 The public API is by module (``from mca_runtime.motion import VehicleMotion``).
 """

@@ -21,7 +21,7 @@ from typing import Protocol
 
 from mca_runtime.exceptions import McaRuntimeError
 from mca_runtime.motion import SimCommand, SimMotion, VehicleMotion, VehicleSample
-from mca_runtime.simulator import SimulatorDefinition
+from mca_runtime.simulator.definition import SimulatorDefinition
 
 __all__ = [
     "MCA_FACTORIES",
@@ -129,11 +129,11 @@ def run_streaming(
 
 
 MCA_FACTORIES: dict[str, str] = {
-    "filt": "mca_runtime.filter_mca:make_filter_mca",
-    "hyb": "mca_runtime.hybrid_mca:make_hybrid_mca",
-    "mpc": "mca_runtime.mpc:make_mpc_mca",
-    "opt": "mca_runtime.mpc:make_opt_mca",
-    "off": "mca_runtime.offline_mca:make_offline_mca",
+    "filt": "mca_runtime.filter.mca:make_filter_mca",
+    "hyb": "mca_runtime.hybrid.mca:make_hybrid_mca",
+    "mpc": "mca_runtime.mpc.mca:make_mpc_mca",
+    "opt": "mca_runtime.mpc.mca:make_opt_mca",
+    "off": "mca_runtime.offline.mca:make_offline_mca",
 }
 """MCA kind → ``"module:function"`` of its factory.
 

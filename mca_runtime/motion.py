@@ -22,6 +22,7 @@ import numpy as np
 from mca_runtime.exceptions import MotionDataError
 
 __all__ = [
+    "CUE_CHANNELS",
     "DOF_NAMES",
     "HEXAPOD",
     "N_DOF",
@@ -48,6 +49,10 @@ DOF_NAMES: tuple[str, ...] = (
     "hexapod_psi",
 )
 """The nine simulator DoFs, in the order used by every array of shape (..., 9)."""
+
+CUE_CHANNELS: tuple[str, ...] = ("f_x", "f_y", "f_z", "omega_x", "omega_y", "omega_z")
+"""The six motion cue channels, in the order of eq. 2.43: specific force f [m/s²] and angular
+velocity ω [rad/s], each x, y, z — the columns of every (N, 6) cue array."""
 
 N_DOF = len(DOF_NAMES)
 TRIPOD = slice(0, 3)

@@ -56,10 +56,6 @@ class TrainingRepeatLimitError(IllegalTransitionError):
     """The training was already repeated as often as the protocol allows."""
 
 
-class AttemptLimitError(IllegalTransitionError):
-    """A trial slot reached the protocol's maximum number of attempts."""
-
-
 class RatingError(StudyError, ValueError):
     """A post-hoc or section rating is out of range, not part of the trial, or a duplicate."""
 

@@ -7,6 +7,8 @@ import sys
 import time
 from pathlib import Path
 
+from mca_runtime.cli.registry import CommandRegistry
+
 __all__ = ["register", "run"]
 
 DESCRIPTION = """\
@@ -20,7 +22,7 @@ blinded codes. Participants whose sessions are still running make the study inco
 the report. A study with both real and synthetic participants needs --participants."""
 
 
-def register(commands) -> None:
+def register(commands: CommandRegistry) -> None:
     """Register ``cuelab analyze``."""
     parser = commands.command(
         "analyze", help="statistics report of a study folder (index.html + CSV tables)",
@@ -60,10 +62,10 @@ def register(commands) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Load, analyse and report; print where the report is."""
+    from analysis.data.load import load_study
     from analysis.exceptions import StudyDataError
-    from analysis.load import load_study
     from analysis.reliability import parse_override
-    from analysis.report import check_report_folder, write_report
+    from analysis.report.html import check_report_folder, write_report
     from analysis.study_analysis import AnalysisOptions, analyze_study
 
     if not 0 < args.alpha < 1:

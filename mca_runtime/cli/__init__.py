@@ -1,7 +1,15 @@
 """Command-line commands of ``mca_runtime``: ``manoeuvre``, ``sim`` and ``mca``.
 
 Every public module of this package has ``register(commands)``; :mod:`cuelab.cli` discovers
-the modules and passes its :class:`~cuelab.cli.CommandRegistry`. Commands add themselves with
+the modules and passes its
+:class:`~mca_runtime.cli.registry.CommandRegistry`. Commands add themselves with
 ``commands.group(NAME).add_parser(...)`` or ``commands.command(...)``; heavy imports happen
 inside the handlers so that ``cuelab --help`` stays fast.
 """
+
+GROUPS: dict[str, str] = {
+    "manoeuvre": "list, show and export shipped and imported manoeuvres",
+    "sim": "simulator definitions and the simulator emulator",
+    "mca": "compute simulator motion with a motion cueing algorithm; benchmark it",
+}
+"""Command groups this package declares (name → one-line help); others may add to them."""

@@ -7,11 +7,13 @@ import json
 import math
 from pathlib import Path
 
+from mca_runtime.cli.registry import CommandRegistry
+
 NAME_HELP = ("a shipped manoeuvre (see 'cuelab manoeuvre list'), NAME@K for driver variant "
              "K >= 0 of a course, or a path to a course .toml or a recorded drive .csv")
 
 
-def register(commands) -> None:
+def register(commands: CommandRegistry) -> None:
     """Add the ``manoeuvre`` sub-commands."""
     group = commands.group("manoeuvre")
     listing = group.add_parser(
@@ -63,7 +65,7 @@ def _named_command(group, name: str, func, **texts: str) -> argparse.ArgumentPar
 
 
 def _list(args: argparse.Namespace) -> int:
-    from mca_runtime.manoeuvres import list_manoeuvres, load_manoeuvre, manoeuvre_info
+    from mca_runtime.manoeuvres.catalogue import list_manoeuvres, load_manoeuvre, manoeuvre_info
 
     rows = []
     for name in list_manoeuvres():
@@ -84,7 +86,7 @@ def _span(low: float, high: float, scale: float = 1.0, digits: int = 1) -> str:
 def _show(args: argparse.Namespace) -> int:
     from dataclasses import asdict
 
-    from mca_runtime.manoeuvres import load_manoeuvre, manoeuvre_info, summarize
+    from mca_runtime.manoeuvres.catalogue import load_manoeuvre, manoeuvre_info, summarize
 
     motion = load_manoeuvre(args.name)
     info = manoeuvre_info(args.name)
@@ -151,8 +153,8 @@ def _plot(motion, path: Path) -> None:
 
 
 def _export(args: argparse.Namespace) -> int:
-    from mca_runtime.drive_import import export_csv
-    from mca_runtime.manoeuvres import load_manoeuvre, manoeuvre_info
+    from mca_runtime.manoeuvres.catalogue import load_manoeuvre, manoeuvre_info
+    from mca_runtime.manoeuvres.drive_csv import export_csv
 
     motion = load_manoeuvre(args.name)
     path = export_csv(motion, args.out, notes=manoeuvre_info(args.name).notes)
@@ -162,8 +164,8 @@ def _export(args: argparse.Namespace) -> int:
 
 
 def _check(args: argparse.Namespace) -> int:
-    from mca_runtime.manoeuvres import load_manoeuvre
-    from mca_runtime.motion_consistency import check_consistency
+    from mca_runtime.manoeuvres.catalogue import load_manoeuvre
+    from mca_runtime.manoeuvres.consistency import check_consistency
 
     motion = load_manoeuvre(args.name)
     checks = check_consistency(motion)

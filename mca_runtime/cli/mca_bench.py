@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 
+from mca_runtime.cli.registry import CommandRegistry
+
 __all__ = ["register"]
 
 _DESCRIPTION = """\
@@ -19,7 +21,7 @@ solver, weights, normalise, prediction, reference_limits, time_limit_ms, *_margi
 slack_weight, slack_max)."""
 
 
-def register(commands) -> None:
+def register(commands: CommandRegistry) -> None:
     """Add ``mca bench`` to the ``mca`` group."""
     parser = commands.group("mca").add_parser(
         "bench",
@@ -76,9 +78,9 @@ def _bench(args: argparse.Namespace) -> int:
 
     from tqdm import tqdm
 
-    from mca_runtime.manoeuvres import load_manoeuvre
-    from mca_runtime.mca_bench import bench_mca
-    from mca_runtime.simulator import load_simulator
+    from mca_runtime.manoeuvres.catalogue import load_manoeuvre
+    from mca_runtime.realtime.bench import bench_mca
+    from mca_runtime.simulator.definition import load_simulator
 
     definition = load_simulator(args.sim)
     vehicle = load_manoeuvre(args.manoeuvre)

@@ -6,6 +6,8 @@ import argparse
 import math
 from pathlib import Path
 
+from mca_runtime.cli.registry import CommandRegistry
+
 __all__ = ["register"]
 
 _DESCRIPTION = """\
@@ -23,7 +25,7 @@ JSON description and the SHA-256 of its content); an existing FILE is never over
 The online driver of a later run must not be among the drivers."""
 
 
-def register(commands) -> None:
+def register(commands: CommandRegistry) -> None:
     """Add ``mca reference build`` and ``mca reference show`` to the ``mca`` group."""
     parser = commands.group("mca").add_parser(
         "reference",
@@ -64,14 +66,14 @@ def _build(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
     from mca_runtime.exceptions import ReferenceDatabaseError
-    from mca_runtime.hybrid_mca import parse_drivers
-    from mca_runtime.reference_db import (
+    from mca_runtime.hybrid.mca import parse_drivers
+    from mca_runtime.hybrid.reference_db import (
         DEFAULT_PRESET,
         DEFAULT_RESERVE,
         build_reference,
         save_reference,
     )
-    from mca_runtime.simulator import load_simulator
+    from mca_runtime.simulator.definition import load_simulator
 
     if args.out.exists():
         raise ReferenceDatabaseError(f"{args.out}: exists; not overwritten (choose another --out)")
@@ -113,7 +115,7 @@ def _describe(database) -> list[str]:
 
 
 def _show(args: argparse.Namespace) -> int:
-    from mca_runtime.reference_db import load_reference
+    from mca_runtime.hybrid.reference_db import load_reference
 
     for line in _describe(load_reference(args.file)):
         print(line)

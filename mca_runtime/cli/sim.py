@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 
+from mca_runtime.cli.registry import CommandRegistry
+
 __all__ = ["register"]
 
 _CHECK_DESCRIPTION = """\
@@ -17,7 +19,7 @@ poses (no internal singularity, eq. 2.40). A file that is not a valid definition
 one line per problem on stderr and exit status 2."""
 
 
-def register(commands) -> None:
+def register(commands: CommandRegistry) -> None:
     """Add ``sim check`` to the ``sim`` group."""
     parser = commands.group("sim").add_parser(
         "check",
@@ -36,8 +38,8 @@ def register(commands) -> None:
 
 
 def _check(args: argparse.Namespace) -> int:
-    from mca_runtime.sim_report import simulator_report
-    from mca_runtime.simulator import load_simulator
+    from mca_runtime.simulator.definition import load_simulator
+    from mca_runtime.simulator.report import simulator_report
 
     for line in simulator_report(load_simulator(args.file)):
         print(line)

@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 import contextlib
 
+from mca_runtime.cli.registry import CommandRegistry
+
 __all__ = ["register"]
 
 _DESCRIPTION = """\
@@ -24,7 +26,7 @@ a summary: drives, vehicle states sent, commands received/accepted/ignored, lost
 duplicated commands, faults, bad datagrams. Only 127.0.0.1 is used."""
 
 
-def register(commands) -> None:
+def register(commands: CommandRegistry) -> None:
     """Add ``sim emulate`` to the ``sim`` group."""
     parser = commands.group("sim").add_parser(
         "emulate",
@@ -37,7 +39,7 @@ def register(commands) -> None:
         type=int,
         default=None,
         help="UDP port on 127.0.0.1 to listen on; 0 picks a free one (default: the standard "
-        "simulator port of docs/bridge-udp.md, DEFAULT_PORT in mca_runtime.bridge_protocol)",
+        "simulator port of docs/bridge-udp.md, DEFAULT_PORT in mca_runtime.link.protocol)",
     )
     parser.add_argument(
         "--manoeuvre",
@@ -88,11 +90,11 @@ def _emulate(args: argparse.Namespace) -> int:
     import signal
     import sys
 
-    from mca_runtime.bridge_protocol import DEFAULT_PORT
-    from mca_runtime.emulator import Emulator
-    from mca_runtime.emulator_config import EmulatorConfig
-    from mca_runtime.manoeuvres import load_manoeuvre
-    from mca_runtime.simulator import load_simulator
+    from mca_runtime.emulator.config import EmulatorConfig
+    from mca_runtime.emulator.server import Emulator
+    from mca_runtime.link.protocol import DEFAULT_PORT
+    from mca_runtime.manoeuvres.catalogue import load_manoeuvre
+    from mca_runtime.simulator.definition import load_simulator
 
     config = EmulatorConfig(
         port=DEFAULT_PORT if args.port is None else args.port,
@@ -105,7 +107,7 @@ def _emulate(args: argparse.Namespace) -> int:
     manoeuvre = load_manoeuvre(args.manoeuvre)
     handler = logging.StreamHandler(sys.stderr)
     handler.setFormatter(logging.Formatter("%(message)s"))
-    logger = logging.getLogger("mca_runtime.emulator")
+    logger = logging.getLogger("mca_runtime.emulator.server")
     logger.addHandler(handler)
     logger.setLevel(logging.INFO)
     previous_sigterm = signal.signal(signal.SIGTERM, _interrupt)

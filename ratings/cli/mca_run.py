@@ -2,12 +2,12 @@
 
 The MCA (:func:`mca_runtime.mca.make_mca`) is stepped through the manoeuvre sample by sample
 (:func:`mca_runtime.mca.run_streaming`, each step timed); the cues at the CRP are computed from
-the command with the full kinematics (eq. 2.10, 2.17; :func:`mca_runtime.kinematics.cues`),
-the actuator states with the inverse kinematics and every limit checked
-(:func:`mca_runtime.workspace.check_workspace`); everything goes into one MCAP file
-(:func:`ratings.run_recording.record_run`) and a summary is printed: the OMI rms per channel
-against the unscaled vehicle reference (Table 4.1), the MCA's events by kind, the peak
-fraction of every kind of limit used, and the step time.
+the command with the full kinematics (eq. 2.10, 2.17;
+:func:`mca_runtime.simulator.kinematics.cues`), the actuator states with the inverse kinematics and
+every limit checked (:func:`mca_runtime.simulator.workspace.check_workspace`); everything goes into
+one MCAP file (:func:`ratings.recording.run_recording.record_run`) and a summary is printed: the
+OMI rms per channel against the unscaled vehicle reference (Table 4.1), the MCA's events by kind,
+the peak fraction of every kind of limit used, and the step time.
 """
 
 from __future__ import annotations
@@ -19,6 +19,8 @@ import time
 from collections import Counter
 from collections.abc import Iterator, Sequence
 from pathlib import Path
+
+from mca_runtime.cli.registry import CommandRegistry
 
 __all__ = ["parse_params", "register", "summary_lines"]
 
@@ -48,7 +50,7 @@ _LEVEL_NAMES = {"dof": ("position", "velocity", "acceleration"),
                 "actuator": ("stroke", "velocity", "acceleration")}
 
 
-def register(commands) -> None:
+def register(commands: CommandRegistry) -> None:
     """Add ``mca run`` to the ``mca`` group."""
     parser = commands.group("mca").add_parser(
         "run",
@@ -114,15 +116,15 @@ def _run(args: argparse.Namespace) -> int:
     import numpy as np
     from tqdm import tqdm
 
-    from mca_runtime.actuators import actuator_states
-    from mca_runtime.kinematics import cues
-    from mca_runtime.manoeuvres import load_manoeuvre
+    from mca_runtime.manoeuvres.catalogue import load_manoeuvre
     from mca_runtime.mca import make_mca, run_streaming
-    from mca_runtime.simulator import load_simulator
-    from mca_runtime.workspace import check_workspace
+    from mca_runtime.simulator.actuators import actuator_states
+    from mca_runtime.simulator.definition import load_simulator
+    from mca_runtime.simulator.kinematics import cues
+    from mca_runtime.simulator.workspace import check_workspace
     from ratings.exceptions import RecordingExistsError, RecordingWriteError
-    from ratings.metadata import TrialMetadata
-    from ratings.run_recording import record_run
+    from ratings.recording.metadata import TrialMetadata
+    from ratings.recording.run_recording import record_run
 
     params = parse_params(args.param, args.reference)
     out: Path = args.out
@@ -176,7 +178,7 @@ def summary_lines(omi, events, check, step_ms: Sequence[float]) -> list[str]:
         ``y_V - y_S`` per sample: f_x, f_y, f_z [m/s²], ω_x, ω_y, ω_z [rad/s].
     events : iterable of McaEvent
     check : WorkspaceCheck
-        Of the command (:func:`mca_runtime.workspace.check_workspace`).
+        Of the command (:func:`mca_runtime.simulator.workspace.check_workspace`).
     step_ms : sequence of float
         Wall time of every MCA step [ms].
     """

@@ -12,10 +12,12 @@ import json
 from pathlib import Path
 from typing import Any
 
+from mca_runtime.cli.registry import CommandRegistry
+
 EXIT_CLEAN, EXIT_DAMAGED = 0, 1
 
 
-def register(commands) -> None:
+def register(commands: CommandRegistry) -> None:
     """Add ``recording check`` to the ``recording`` group."""
     parser = commands.group("recording").add_parser(
         "check",
@@ -34,7 +36,7 @@ def register(commands) -> None:
 
 
 def report(recording: Any) -> dict[str, Any]:
-    """Build the check report of a read :class:`ratings.reader.Recording` (JSON-ready)."""
+    """Build the check report of a read :class:`ratings.recording.reader.Recording` (JSON-ready)."""
     topics = {}
     for name, frame in recording.topics.items():
         stats = recording.stats[name]
@@ -128,7 +130,7 @@ def _text(data: dict[str, Any]) -> str:
 
 
 def _check(args: argparse.Namespace) -> int:
-    from ratings.reader import read_recording
+    from ratings.recording.reader import read_recording
 
     recording = read_recording(args.file, full_validation=True, warn=False)
     data = report(recording)

@@ -6,6 +6,8 @@ import argparse
 import sys
 from pathlib import Path
 
+from mca_runtime.cli.registry import CommandRegistry
+
 _DESCRIPTION = """\
 Replay one or more trial recordings (MCAP) in the Rerun viewer, or save the replay as a
 Rerun recording (.rrd) without any viewer (--save; what CI and scripts use).
@@ -26,7 +28,7 @@ it could be recovered, and the replay says so. An existing --save file is never 
 unless --overwrite is given."""
 
 
-def register(commands) -> None:
+def register(commands: CommandRegistry) -> None:
     """Add the top-level ``replay`` command."""
     parser = commands.command(
         "replay",
@@ -56,7 +58,7 @@ def register(commands) -> None:
 
 
 def _replay(args: argparse.Namespace) -> int:
-    from ratings.replay import ReplayOptions, replay
+    from ratings.replay.rerun import ReplayOptions, replay
 
     options = ReplayOptions(block_seconds=args.block_seconds, pose_rate_hz=args.pose_rate)
     result = replay(

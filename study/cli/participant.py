@@ -6,11 +6,11 @@ import argparse
 from typing import TYPE_CHECKING
 
 from study.cli._arguments import add_participant, add_study_folder
-from study.participants import EXPERIENCE, GENDERS
-from study.trial_states import ABORT_REASONS
+from study.store.participants import EXPERIENCE, GENDERS
+from study.store.states import AbortReason
 
 if TYPE_CHECKING:
-    from cuelab.cli import CommandRegistry
+    from mca_runtime.cli.registry import CommandRegistry
 
 __all__ = ["register"]
 
@@ -52,7 +52,7 @@ def register(commands: CommandRegistry) -> None:
     )
     add_study_folder(drop)
     add_participant(drop)
-    drop.add_argument("--reason", choices=ABORT_REASONS, required=True, help="why")
+    drop.add_argument("--reason", choices=tuple(AbortReason), required=True, help="why")
     drop.add_argument("--detail", default="", help="free-text note for the journal")
     drop.set_defaults(func=run_drop)
 
@@ -60,7 +60,7 @@ def register(commands: CommandRegistry) -> None:
 def run_add(args: argparse.Namespace) -> int:
     """Enrol the participant and print the stored order."""
     from study.cli.study import format_order
-    from study.folder import Study
+    from study.store.folder import Study
 
     licence = None if args.licence is None else args.licence == "yes"
     given = {"age": args.age, "gender": args.gender, "experience": args.experience,
@@ -68,7 +68,7 @@ def run_add(args: argparse.Namespace) -> int:
     with Study.open(args.dir) as study:
         planted = None
         if args.synthetic:
-            from study.synthetic import draw_demographics, draw_planted
+            from study.synthetic.participant import draw_demographics, draw_planted
 
             planted = draw_planted(study.seed, args.id, study.protocol.knob)
             drawn = draw_demographics(study.seed, args.id)
@@ -90,7 +90,7 @@ def run_add(args: argparse.Namespace) -> int:
 
 def run_drop(args: argparse.Namespace) -> int:
     """Record the drop-out."""
-    from study.folder import Study
+    from study.store.folder import Study
 
     with Study.open(args.dir) as study:
         person = study.drop_out(args.id, args.reason, args.detail)

@@ -6,9 +6,10 @@ import argparse
 from typing import TYPE_CHECKING
 
 from study.cli._arguments import add_participant, add_study_folder
+from study.store.states import SessionEnd
 
 if TYPE_CHECKING:
-    from cuelab.cli import CommandRegistry
+    from mca_runtime.cli.registry import CommandRegistry
 
 __all__ = ["register"]
 
@@ -83,10 +84,10 @@ def register(commands: CommandRegistry) -> None:
 
 
 def _run(args: argparse.Namespace) -> int:
-    from study.session import SessionOptions, run_session
+    from study.session.runner import SessionOptions, run_session
 
     options = SessionOptions(synthetic=args.synthetic, fast=args.fast, simulator=args.sim,
                              sim_port=args.sim_port, knob_port=args.knob_port,
                              leader=args.leader, cpu_latency_us=args.cpu_latency_us)
     result = run_session(args.dir, args.id, options, resume=args.resume)
-    return 0 if result.stopped in ("completed", "dropped_out") else EXIT_STOPPED
+    return 0 if result.stopped in (SessionEnd.COMPLETED, SessionEnd.DROPPED_OUT) else EXIT_STOPPED

@@ -8,8 +8,8 @@ from typing import TYPE_CHECKING
 from study.cli._arguments import add_study_folder
 
 if TYPE_CHECKING:
-    from cuelab.cli import CommandRegistry
-    from study.folder import Study
+    from mca_runtime.cli.registry import CommandRegistry
+    from study.store.folder import Study
 
 __all__ = ["format_balance", "format_order", "register"]
 
@@ -73,7 +73,7 @@ def format_order(study: Study, participant: str) -> str:
 
 def format_balance(study: Study) -> list[str]:
     """Lines of the per-block position balance tables (counts over enrolled participants)."""
-    from study.randomize import balance
+    from study.protocol.randomize import balance
 
     people = study.participants()
     lines = []
@@ -92,7 +92,7 @@ def format_balance(study: Study) -> list[str]:
 
 def run_init(args: argparse.Namespace) -> int:
     """Create the study folder and summarise it."""
-    from study.folder import Study
+    from study.store.folder import Study
 
     with Study.create(args.protocol, args.dir, seed=args.seed) as study:
         protocol = study.protocol
@@ -111,7 +111,7 @@ def run_init(args: argparse.Namespace) -> int:
 
 def run_plan(args: argparse.Namespace) -> int:
     """Print the stored orders and the balance tables."""
-    from study.folder import Study
+    from study.store.folder import Study
 
     with Study.open(args.dir) as study:
         people = ([study.participant(args.participant)] if args.participant
@@ -133,7 +133,7 @@ def run_plan(args: argparse.Namespace) -> int:
 
 def run_status(args: argparse.Namespace) -> int:
     """Print progress per participant."""
-    from study.folder import Study
+    from study.store.folder import Study
 
     with Study.open(args.dir) as study:
         rows = study.progress()

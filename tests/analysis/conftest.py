@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-from analysis.load import load_study
+from analysis.data.load import load_study
 from analysis.study_analysis import analyze_study
 from tests.analysis.planted_study import build_planted_study
 

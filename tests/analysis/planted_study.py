@@ -1,8 +1,8 @@
 """A study folder with synthetic participants whose ratings follow a KNOWN (planted) model.
 
-Built with the real parts: ``study.folder.Study`` (study.db, plans, trial state machine,
-ratings with corrections) and ``ratings.recorder.Recorder`` (MCAP recordings read back by the
-real reader). The truth the analysis must recover:
+Built with the real parts: ``study.store.folder.Study`` (study.db, plans, trial state machine,
+ratings with corrections) and ``ratings.recording.recorder.Recorder`` (MCAP recordings read back by
+the real reader). The truth the analysis must recover:
 
 * OMI: the simulator cues are the vehicle motion scaled per condition and channel
   (:data:`CUE_GAINS`), so OMI = (1 - k) (y_V - g) and MCA_OFF has the smallest OMI in every
@@ -34,17 +34,18 @@ from pathlib import Path
 import numpy as np
 from scipy import signal
 
-from ratings.inputs import PosthocRating, SectionRating
-from ratings.knob import KnobCalibration, KnobSample
-from ratings.messages import (
+from ratings.inputs.knob import KnobSample
+from ratings.inputs.leader_ratings import PosthocRating, SectionRating
+from ratings.recording.messages import (
     actuators_message,
     command_message,
     cues_message,
     diagnostics_message,
     event_message,
 )
-from ratings.metadata import TrialMetadata
-from ratings.recorder import Recorder
+from ratings.recording.metadata import TrialMetadata
+from ratings.recording.recorder import Recorder
+from ratings.scale import KnobCalibration
 from tests.study.protocol_text import study_head
 
 G = 9.81
@@ -348,7 +349,7 @@ def build_planted_study(directory: Path, *, participants: Sequence[str] = PARTIC
                         dropout: str | None = DROPOUT, missing: tuple | None = MISSING,
                         corrected: tuple | None = CORRECTED) -> PlantedStudy:
     """Create the study folder ``directory`` and run every session to its end."""
-    from study.folder import Study
+    from study.store.folder import Study
 
     protocol = directory.parent / f"{directory.name}-protocol.toml"
     protocol.write_text(protocol_text, encoding="utf-8")

@@ -7,7 +7,6 @@ import pytest
 
 from analysis.exceptions import AnalysisInputError
 from analysis.omi import (
-    CHANNELS,
     THESIS_SECTION_GROUPS,
     cue_channels,
     max_omi_by_group,
@@ -24,8 +23,9 @@ from analysis.omi import (
     signed_error,
     to_tidy,
 )
-from mca_runtime.vestibular import OTO_2, SEMI_2, PerceptionThresholds
-from mca_runtime.vestibular_dynamics import perceive
+from mca_runtime.motion import CUE_CHANNELS
+from mca_runtime.vestibular.dynamics import perceive
+from mca_runtime.vestibular.models import OTO_2, SEMI_2, PerceptionThresholds
 
 RNG = np.random.default_rng(11)
 
@@ -47,7 +47,7 @@ def test_section_rms_equals_rms_of_each_slice():
     x = RNG.normal(size=(900, 6))
     sections = np.repeat([0, 1, 2, 3, 5], [100, 250, 200, 150, 200])
     table = section_rms(x, sections)
-    assert list(table.index) == [0, 1, 2, 3, 5] and list(table.columns) == list(CHANNELS)
+    assert list(table.index) == [0, 1, 2, 3, 5] and list(table.columns) == list(CUE_CHANNELS)
     for sid in table.index:
         np.testing.assert_allclose(table.loc[sid], rms(x[sections == sid]), rtol=1e-12)
     both = section_rms_table({"A": x, "B": 2 * x}, {"A": sections, "B": sections})
@@ -64,9 +64,9 @@ def test_rms_table_has_the_layout_of_table_4_1():
 def _printed(rows):
     """Printed thesis values → (value table, half rounding unit table)."""
     values = pd.DataFrame({k: [float(v) for v in row] for k, row in rows.items()},
-                          index=list(CHANNELS)).T
+                          index=list(CUE_CHANNELS)).T
     half = pd.DataFrame({k: [0.5 * 10.0 ** Decimal(v).as_tuple().exponent for v in row]
-                         for k, row in rows.items()}, index=list(CHANNELS)).T
+                         for k, row in rows.items()}, index=list(CUE_CHANNELS)).T
     return values, half
 
 
@@ -103,7 +103,7 @@ def test_tau_reproduces_table_7_1_except_the_printed_mpc_roll_rate():
     })
     printed = pd.DataFrame([[50.1, 57.8, 22.1, 21.2, 58.4, 261.7],
                             [44.6, 41.2, 30.3, 5.9, 3.9, 244.9]],
-                           index=["MCA_BM", "MCA_MPC"], columns=list(CHANNELS))
+                           index=["MCA_BM", "MCA_MPC"], columns=list(CUE_CHANNELS))
     tau = relative_deviation(values, "MCA_OFF")
     low, high = _tau_interval(values, half, "MCA_OFF")
     within = (low - 0.05 <= printed) & (printed <= high + 0.05)
@@ -183,7 +183,7 @@ def test_to_tidy_round_trips():
     assert len(tidy) == table.size
     assert set(tidy.loc[tidy.channel == "omega_y", "unit"]) == {"rad/s"}
     back = tidy.pivot_table(index=["condition", "section"], columns="channel", values="rms")
-    pd.testing.assert_frame_equal(back[list(CHANNELS)], table, check_names=False)
+    pd.testing.assert_frame_equal(back[list(CUE_CHANNELS)], table, check_names=False)
 
 
 def test_bad_inputs_give_clear_errors():

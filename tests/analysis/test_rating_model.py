@@ -6,7 +6,6 @@ import pytest
 from scipy import optimize, signal
 
 from analysis.exceptions import AnalysisInputError
-from analysis.omi import CHANNELS
 from analysis.rating_model import (
     RM_C,
     CrossCheck,
@@ -19,6 +18,7 @@ from analysis.rating_model import (
     moving_average,
     relative_deviation_rm,
 )
+from mca_runtime.motion import CUE_CHANNELS
 
 W_TRUE = np.array([0.8, 1.7, 0.0, 4.0, 0.0, 2.5])  # f_z and ω_y truly irrelevant
 N_TRUE = 7
@@ -171,7 +171,7 @@ def test_cross_check_and_r_rm():
     assert check.rms.loc["OPT", "BM"] > 2 * check.rms.loc["BM", "BM"]
     tidy = check.to_frame()
     assert len(tidy) == 6 and set(tidy["kind"]) == {"fit", "cross-check"}
-    assert list(tidy.columns) == ["model", "name", "N", "C", *[f"w_{c}" for c in CHANNELS],
+    assert list(tidy.columns) == ["model", "name", "N", "C", *[f"w_{c}" for c in CUE_CHANNELS],
                                   "data", "kind", "rms", "r_rm_percent"]
     own = tidy[(tidy.model == "OPT") & (tidy.data == "OPT")].iloc[0]
     assert own["kind"] == "fit" and own["N"] == 4 and own["name"] == "RM_M,OPT"
@@ -180,7 +180,7 @@ def test_cross_check_and_r_rm():
 
 
 def test_rm_c_has_the_published_weights_in_channel_order():
-    weights = dict(zip(CHANNELS, RM_C.weights, strict=True))
+    weights = dict(zip(CUE_CHANNELS, RM_C.weights, strict=True))
     assert weights == {"f_x": 0.0, "f_y": 0.227, "f_z": 0.389,
                        "omega_x": 0.047, "omega_y": 0.003, "omega_z": 0.012}
     assert (RM_C.window, RM_C.offset) == (3, 0.087)
@@ -194,7 +194,7 @@ def test_to_row_for_rating_model_csv():
     rng = np.random.default_rng(8)
     fit = fit_weights(planted(rng, "P0"), N_TRUE, name="RM_M,BM")
     row = fit.to_row()
-    assert list(row)[:9] == ["model", "N", "C"] + [f"w_{c}" for c in CHANNELS]
+    assert list(row)[:9] == ["model", "N", "C"] + [f"w_{c}" for c in CUE_CHANNELS]
     assert row["model"] == "RM_M,BM" and row["N"] == N_TRUE and row["rms_fit"] == fit.rms
     assert row["n_samples"] == 500
 

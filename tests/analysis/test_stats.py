@@ -9,9 +9,11 @@ import pytest
 from scipy import stats as sps
 
 from analysis import stats
-from analysis._sphericity import mauchly_from_residuals
+from analysis._stats.sphericity import mauchly_from_residuals
 from analysis.exceptions import AnalysisError, SphericityUndefinedError, StatisticsInputError
 from tests.analysis import reference_values as ref
+
+pytestmark = pytest.mark.stored_data  # also run with numpy's SIMD dispatch limited
 
 # ---------------------------------------------------------------- reliability
 

@@ -6,11 +6,11 @@ import pytest
 from scipy import stats as sps
 
 from analysis.exceptions import StudyDataError
-from analysis.omi import CHANNELS
 from analysis.planted import planted_checks, planted_pmi
 from analysis.reliability import assess_reliability, parse_override
 from analysis.study_analysis import AnalysisOptions, analyze_study
-from study.exclusion import ExclusionRules, Override
+from mca_runtime.motion import CUE_CHANNELS
+from study.protocol.exclusion import ExclusionRules, Override
 from tests.analysis.planted_study import (
     CUE_GAINS,
     INCONSISTENT,
@@ -194,10 +194,10 @@ def test_omi_rms_and_tau_are_analytic(planted_data, planted_analysis):
     for condition in OPEN:
         omi = y_v - simulator_cues(y_v, condition)
         expected = np.sqrt(np.mean(omi**2, axis=0))
-        np.testing.assert_allclose([rms.loc[(condition, c), "rms"] for c in CHANNELS],
+        np.testing.assert_allclose([rms.loc[(condition, c), "rms"] for c in CUE_CHANNELS],
                                    expected, rtol=1e-9)
     assert set(rms.loc["MCA_BM", "reference"]) == {"MCA_OFF"}
-    tau = [rms.loc[("MCA_BM", c), "tau_percent"] for c in CHANNELS]
+    tau = [rms.loc[("MCA_BM", c), "tau_percent"] for c in CUE_CHANNELS]
     gains = np.array(CUE_GAINS["MCA_BM"]), np.array(CUE_GAINS["MCA_OFF"])
     np.testing.assert_allclose(tau, ((1 - gains[0]) / (1 - gains[1]) - 1) * 100, rtol=1e-9)
 

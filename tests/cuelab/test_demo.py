@@ -22,7 +22,7 @@ def test_demo_never_takes_over_another_folder(tmp_path, capsys):
 
 
 def test_demo_continues_only_its_own_study(tmp_path, capsys):
-    from study.folder import Study
+    from study.store.folder import Study
 
     folder = tmp_path / "ch6"
     Study.create("thesis-ch6", folder).close()

@@ -7,7 +7,7 @@ import time
 
 import numpy as np
 
-from mca_runtime.bridge_protocol import (
+from mca_runtime.link.protocol import (
     ControlMessage,
     DriveState,
     MessageType,
@@ -16,9 +16,9 @@ from mca_runtime.bridge_protocol import (
     VehicleStateMessage,
     encode,
 )
+from mca_runtime.link.udp import LoopbackSocket
 from mca_runtime.motion import SAMPLE_TIME, SimCommand, VehicleMotion
-from mca_runtime.simulator import load_simulator
-from mca_runtime.udp import LoopbackSocket
+from mca_runtime.simulator.definition import load_simulator
 
 DIM = load_simulator("dim")
 

@@ -12,22 +12,23 @@ from pathlib import Path
 
 import numpy as np
 
-from mca_runtime.actuators import actuator_states
-from mca_runtime.kinematics import cues
 from mca_runtime.motion import SimMotion, VehicleMotion
-from mca_runtime.simulator import SimulatorDefinition, load_simulator
-from mca_runtime.workspace import check_workspace
-from ratings.inputs import PosthocRating, SectionRating
-from ratings.knob import Knob, KnobCalibration, SyntheticKnobSource
-from ratings.messages import (
+from mca_runtime.simulator.actuators import actuator_states
+from mca_runtime.simulator.definition import SimulatorDefinition, load_simulator
+from mca_runtime.simulator.kinematics import cues
+from mca_runtime.simulator.workspace import check_workspace
+from ratings.inputs.knob import Knob, SyntheticKnobSource
+from ratings.inputs.leader_ratings import PosthocRating, SectionRating
+from ratings.recording.messages import (
     actuators_message,
     command_message,
     cues_message,
     event_message,
     vehicle_message,
 )
-from ratings.metadata import TrialMetadata
-from ratings.recorder import Recorder
+from ratings.recording.metadata import TrialMetadata
+from ratings.recording.recorder import Recorder
+from ratings.scale import KnobCalibration
 
 CALIBRATION = KnobCalibration(100.0, 4100.0)
 SECTION_NAMES = ("acceleration", "curve", "braking")

@@ -10,9 +10,9 @@ from typing import Any
 
 import numpy as np
 
-from ratings.knob import KnobCalibration
-from ratings.metadata import TrialMetadata
-from ratings.recorder import Recorder
+from ratings.recording.metadata import TrialMetadata
+from ratings.recording.recorder import Recorder
+from ratings.scale import KnobCalibration
 
 CALIBRATION = KnobCalibration(100.0, 4000.0)
 EDGE_FLOATS = [-0.0, 5e-324, 1.7976931348623157e308, 1e-300, -1e16, 0.1, 1 / 3, 123456.789e-10]
@@ -163,12 +163,13 @@ def by_topic(messages: list[tuple[str, dict[str, Any]]]) -> dict[str, list[dict[
 
 
 def sample_columns(topic_name: str, messages: list[dict[str, Any]]) -> dict[str, np.ndarray]:
-    """The block columns (``ratings.samples.SampleLayout.paths``) of a sampled topic's messages.
+    """The block columns (``ratings.recording.samples.SampleLayout.paths``) of a sampled topic's
+    messages.
 
     Null numbers become NaN; a knob ``raw`` of None is not representable in a block.
     """
-    from ratings.samples import sample_layout
-    from ratings.topics import TOPICS
+    from ratings.recording.samples import sample_layout
+    from ratings.recording.topics import TOPICS
 
     layout = sample_layout(TOPICS[topic_name])
     columns = {}

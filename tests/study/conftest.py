@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from study.folder import Study
+from study.store.folder import Study
 from tests.study.study_helpers import BASE_PROTOCOL, manoeuvre_exists
 
 

@@ -8,11 +8,11 @@ from pathlib import Path
 
 import numpy as np
 
-from mca_runtime.manoeuvres import load_manoeuvre
+from mca_runtime.manoeuvres.catalogue import load_manoeuvre
 from mca_runtime.motion import VehicleMotion
-from ratings.reader import Recording
-from study.folder import Study
-from study.synthetic import draw_demographics, draw_planted
+from ratings.recording.reader import Recording
+from study.store.folder import Study
+from study.synthetic.participant import draw_demographics, draw_planted
 from tests.study.protocol_text import PEARSON_EXCLUSION, study_head
 
 COURSES = Path(__file__).parent / "courses"

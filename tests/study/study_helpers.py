@@ -5,8 +5,8 @@ from __future__ import annotations
 import hashlib
 from pathlib import Path
 
-from study.folder import Study
-from study.protocol import manoeuvre_base
+from study.protocol.definition import manoeuvre_base
+from study.store.folder import Study
 from tests.study.protocol_text import study_head
 
 MANOEUVRES = {"training-x", "course-a", "course-b"}

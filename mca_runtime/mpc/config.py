@@ -1,0 +1,184 @@
+"""Configuration of the MPC motion cueing algorithms (kinds ``mpc`` and ``opt``).
+
+Defaults are shipped in ``protocols/mca/mpc.toml`` (tables ``[mpc]``, ``[opt]``,
+``[constraints]``, ``[reference]``, ``[solver]``; the file says where each number comes
+from). MCA parameters (strings, ``--param key=value``) override them; :func:`mpc_config`
+validates the whole and names the parameter in every error.
+
+Parameters: ``horizons`` (``Hp,Hu,Hc``), ``weights`` (preset), ``normalise`` (yes/no),
+``prediction`` (``constant``/``ideal``), ``reference_limits`` (yes/no), ``solver``
+(``daqp``/``osqp``), ``time_limit_ms``, ``stroke_margin``, ``velocity_margin``,
+``acceleration_margin``, ``dof_margin``, ``slack_weight``, ``slack_max``.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from collections.abc import Mapping
+from dataclasses import dataclass
+
+import numpy as np
+
+import protocols
+from mca_runtime.exceptions import McaConfigError
+from mca_runtime.mpc.backends import BACKENDS
+from mca_runtime.mpc.qp import ConstraintSettings, Horizons
+
+__all__ = ["DEFAULTS_FILE", "PARAMETERS", "MpcConfig", "mpc_config"]
+
+DEFAULTS_FILE = "mpc.toml"
+"""The shipped defaults, in ``protocols/mca``."""
+PREDICTIONS = ("constant", "ideal")
+PARAMETERS = (
+    "horizons", "weights", "normalise", "prediction", "reference_limits", "solver",
+    "time_limit_ms", "stroke_margin", "velocity_margin", "acceleration_margin", "dof_margin",
+    "slack_weight", "slack_max",
+)
+"""MCA parameters the MPC kinds accept."""
+_MARGINS = ("stroke_margin", "velocity_margin", "acceleration_margin", "dof_margin")
+
+
+@dataclass(frozen=True)
+class MpcConfig:
+    """Everything an MPC MCA is built from.
+
+    Attributes
+    ----------
+    kind : str
+        ``mpc`` or ``opt``.
+    horizons : Horizons
+    weights : str
+        Preset of ``mpc-weights.toml``.
+    normalise : bool or None
+        Apply eq. 5.39-5.40 (``None``: as the preset says).
+    prediction : str
+        ``constant`` or ``ideal``.
+    reference_limits : tuple of float or None
+        ``(specific force [m/s²], yaw rate [rad/s])`` of ch. 7.2.3, or ``None`` (off).
+    constraints : ConstraintSettings
+    solver : str
+        QP backend (``daqp``, ``osqp``).
+    time_limit : float
+        Solver time limit [s].
+    """
+
+    kind: str
+    horizons: Horizons
+    weights: str
+    normalise: bool | None
+    prediction: str
+    reference_limits: tuple[float, float] | None
+    constraints: ConstraintSettings
+    solver: str
+    time_limit: float
+
+
+def _defaults() -> dict:
+    path = protocols.data_path("mca", DEFAULTS_FILE)
+    try:
+        return tomllib.loads(path.read_text(encoding="utf-8"))
+    except tomllib.TOMLDecodeError as error:
+        raise McaConfigError(f"{path}: invalid TOML: {error}") from None
+
+
+def _flag(name: str, value: object) -> bool:
+    if isinstance(value, bool):
+        return value
+    text = str(value).strip().lower()
+    if text in ("yes", "true", "on", "1"):
+        return True
+    if text in ("no", "false", "off", "0"):
+        return False
+    raise McaConfigError(f"parameter {name}: expected yes or no, got {value!r}")
+
+
+def _number(name: str, value: object, low: float = 0.0) -> float:
+    try:
+        number = float(value)  # type: ignore[arg-type]
+    except (TypeError, ValueError):
+        number = math.nan
+    if not (math.isfinite(number) and number >= low):
+        raise McaConfigError(f"parameter {name}: expected a number >= {low:g}, got {value!r}")
+    return number
+
+
+def _horizons(value: object) -> Horizons:
+    parts = value if isinstance(value, list) else str(value).split(",")
+    try:
+        numbers = [int(str(p).strip()) for p in parts]
+    except ValueError:
+        numbers = []
+    if len(numbers) != 3:
+        raise McaConfigError(
+            f"parameter horizons: expected three integers Hp,Hu,Hc (e.g. 150,10,30), "
+            f"got {value!r}"
+        )
+    try:
+        return Horizons(*numbers)
+    except McaConfigError as error:
+        raise McaConfigError(f"parameter {error}") from None
+
+
+def mpc_config(kind: str, params: Mapping[str, str] | None = None) -> MpcConfig:
+    """Return the configuration of kind ``mpc`` or ``opt``: defaults overridden by ``params``.
+
+    Raises
+    ------
+    McaConfigError
+        For an unknown parameter or a malformed value (names the parameter and what was
+        expected).
+    """
+    params = dict(params or {})
+    unknown = sorted(set(params) - set(PARAMETERS))
+    if unknown:
+        raise McaConfigError(
+            f"MCA {kind}: unknown parameter(s) {', '.join(unknown)}; "
+            f"accepted: {', '.join(PARAMETERS)}"
+        )
+    defaults = _defaults()
+    if kind not in ("mpc", "opt") or kind not in defaults:
+        raise McaConfigError(f"{DEFAULTS_FILE}: no defaults for MPC kind {kind!r}")
+    values: dict[str, object] = {
+        **defaults["constraints"],
+        **defaults[kind],
+        "solver": defaults["solver"]["name"],
+        "time_limit_ms": defaults["solver"]["time_limit_ms"],
+        "normalise": None,
+    }
+    values.update(params)
+    prediction = str(values["prediction"])
+    if prediction not in PREDICTIONS:
+        raise McaConfigError(
+            f"parameter prediction: expected one of {', '.join(PREDICTIONS)}, got {prediction!r}"
+        )
+    solver = str(values["solver"])
+    if solver not in BACKENDS:
+        raise McaConfigError(
+            f"parameter solver: expected one of {', '.join(BACKENDS)}, got {solver!r}"
+        )
+    limits = None
+    if _flag("reference_limits", values["reference_limits"]):
+        reference = defaults["reference"]
+        limits = (float(reference["specific_force"]), math.radians(reference["yaw_rate"]))
+    margins = {name: _number(name, values[name]) for name in _MARGINS}
+    try:
+        constraints = ConstraintSettings(
+            **margins,
+            slack_weight=_number("slack_weight", values["slack_weight"]),
+            slack_max=_number("slack_max", values["slack_max"]),
+            translational_change=np.asarray(values["translational_change"], dtype=float),
+        )
+    except McaConfigError as error:
+        raise McaConfigError(f"parameter {error}") from None
+    return MpcConfig(
+        kind=kind,
+        horizons=_horizons(values["horizons"]),
+        weights=str(values["weights"]),
+        normalise=None if values["normalise"] is None else _flag("normalise", values["normalise"]),
+        prediction=prediction,
+        reference_limits=limits,
+        constraints=constraints,
+        solver=solver,
+        time_limit=_number("time_limit_ms", values["time_limit_ms"]) / 1e3,
+    )

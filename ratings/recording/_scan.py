@@ -1,0 +1,504 @@
+"""Fast, damage-tolerant scan of an MCAP file into per-channel message lists.
+
+``mcap.reader`` parses every message record in Python (about 3 µs each, 0.6 s for a
+5-minute trial) and stops at the first torn record. This scanner walks only the top-level
+records in Python; the messages inside a chunk are located with the chunk's message-index
+records, checked against the decompressed chunk with numpy (opcode, length, channel, log
+time, and that message records and other records tile the chunk exactly), and sliced out.
+Chunks without a usable index are walked record by record. Rare records (schemas, channels,
+metadata, attachments, statistics) are parsed with ``mcap.records``.
+
+A chunk whose message indexes name only channels of ``skip_topics`` (known from the summary)
+is left compressed and unchecked: its messages are not read (:attr:`Scan.unread_channels`).
+Recordings keep the simulator topics in chunks of their own (``Topic.chunk_group``), so a
+reader of the trial topics skips three quarters of the bytes. Without a summary (a file cut
+by a crash) the channels are not known up front and every chunk is read.
+
+Damage never raises: it is collected as :class:`Damage` entries (byte offset and what), and
+the scan continues with the next record where the record framing is intact, or stops at a
+torn record at the end of the file (a crash), noting how many bytes and which time span were
+lost. Only a file that is not MCAP at all raises :class:`RecordingFormatError`.
+"""
+
+from __future__ import annotations
+
+import struct
+import zlib
+from collections.abc import Collection, Sequence
+from dataclasses import dataclass, field
+from io import BytesIO
+from typing import Any
+
+import numpy as np
+import zstandard
+from mcap.data_stream import ReadDataStream
+from mcap.opcode import Opcode
+from mcap.records import Attachment, Channel, Header, Metadata, Schema, Statistics
+
+from ratings.exceptions import RecordingFormatError
+from ratings.recording._layout import (
+    CHUNK_HEAD,
+    INDEX_HEAD,
+    MESSAGE_FIXED,
+    MESSAGE_HEAD,
+    RECORD,
+)
+
+__all__ = ["MAGIC", "ChannelMessages", "Damage", "Payloads", "Scan", "scan_mcap"]
+
+MAGIC = b"\x89MCAP0\r\n"
+
+@dataclass
+class Damage:
+    """Something unreadable in the file.
+
+    Attributes
+    ----------
+    kind : str
+        ``truncated`` (torn record at the end), ``corrupt_chunk``, ``bad_record``,
+        ``bad_index`` (an index that does not match its chunk; the chunk was walked instead).
+    offset : int
+        Byte offset of the record concerned.
+    message : str
+        What is wrong, in words.
+    lost_bytes : int
+        Bytes that could not be used.
+    lost_span_ns : tuple of int or None
+        Log-time span [ns] of the messages that were lost, when known (a chunk header).
+    """
+
+    kind: str
+    offset: int
+    message: str
+    lost_bytes: int = 0
+    lost_span_ns: tuple[int, int] | None = None
+
+
+@dataclass
+class ChannelMessages:
+    """Messages of one channel in file order: log times [ns], sequences, JSON bytes.
+
+    The message bytes are sliced out of the decompressed chunks on first use of :attr:`data`,
+    or batch by batch from :meth:`payloads` (a channel that is not decoded costs nothing).
+    """
+
+    log_time: np.ndarray
+    sequence: np.ndarray
+    _segments: Segments = field(repr=False)
+    _where: np.ndarray = field(repr=False)  # rows: segment, start, stop
+    _data: list[bytes] | None = field(default=None, repr=False)
+
+    def __len__(self) -> int:
+        return len(self.log_time)
+
+    @property
+    def data(self) -> list[bytes]:
+        """The encoded messages."""
+        if self._data is None:
+            self._data = self.payloads()[:]
+        return self._data
+
+    def payloads(self) -> Payloads:
+        """Return the encoded messages, sliced out of the chunks only when a range is read."""
+        return Payloads(self._segments, self._where)
+
+
+class Segments:
+    """The decompressed chunks (and unchunked record runs) of a scan, shared by its channels."""
+
+    def __init__(self, buffers: list[bytes]) -> None:
+        self._buffers = buffers
+        self._arena: tuple[np.ndarray, np.ndarray] | None = None
+
+    def __getitem__(self, index: int) -> bytes:
+        return self._buffers[index]
+
+    def arena(self) -> tuple[np.ndarray, np.ndarray]:
+        """All buffers copied into one uint8 array (on first use), and where each starts.
+
+        A numpy array rather than ``bytes.join``: numpy backs it with huge pages, which
+        halves the copy's time (page faults).
+        """
+        if self._arena is None:
+            sizes = np.array([len(b) for b in self._buffers], dtype=np.int64)
+            starts = np.cumsum(sizes) - sizes
+            arena = np.empty(int(sizes.sum()), dtype=np.uint8)
+            for buffer, start, size in zip(self._buffers, starts.tolist(), sizes.tolist(),
+                                           strict=True):
+                arena[start : start + size] = np.frombuffer(buffer, dtype=np.uint8)
+            self._arena = arena, starts
+        return self._arena
+
+
+class Payloads(Sequence):
+    """Messages sliced out of decompressed chunks on access (``payloads[a:b]`` is a list).
+
+    Slicing a batch at a time keeps only that batch's copies alive, instead of a copy of
+    every message of a topic.
+    """
+
+    def __init__(self, segments: Segments, where: np.ndarray) -> None:
+        self._segments = segments
+        self._where = where
+        self._lists: tuple[list, list, list] | None = None  # for slicing, made on first use
+
+    def located(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Return the joined chunks (uint8) and the start and stop offset of every message."""
+        arena, offsets = self._segments.arena()
+        shift = offsets[self._where[:, 0]]
+        return arena, shift + self._where[:, 1], shift + self._where[:, 2]
+
+    def __len__(self) -> int:
+        return len(self._where)
+
+    def __getitem__(self, index):
+        if not isinstance(index, slice):
+            g, a, b = self._where[index].tolist()
+            return self._segments[g][a:b]
+        if self._lists is None:
+            self._lists = tuple(column.tolist() for column in self._where.T)
+        segment, start, stop = self._lists
+        segments = self._segments
+        return [
+            segments[g][a:b]
+            for g, a, b in zip(segment[index], start[index], stop[index], strict=True)
+        ]
+
+
+@dataclass
+class Scan:
+    """Everything recovered from one MCAP file."""
+
+    header: Header | None = None
+    schemas: dict[int, Schema] = field(default_factory=dict)
+    channels: dict[int, Channel] = field(default_factory=dict)
+    messages: dict[int, ChannelMessages] = field(default_factory=dict)
+    metadata: list[Metadata] = field(default_factory=list)
+    attachments: list[Attachment] = field(default_factory=list)
+    statistics: Statistics | None = None
+    damage: list[Damage] = field(default_factory=list)
+    data_end: bool = False
+    footer: bool = False
+    chunk_count: int = 0
+    unread_channels: set[int] = field(default_factory=set)
+    """Channels with messages in chunks that were skipped (``skip_topics``)."""
+
+
+@dataclass
+class _Chunk:
+    offset: int
+    start: int
+    end: int
+    size: int
+    crc: int
+    compression: str
+    payload: memoryview
+    indexes: list[tuple[int, int, int]] = field(default_factory=list)
+    """Its message index records: channel, file offset of the entries, number of entries."""
+
+
+def _parse(reader: Any, content: memoryview) -> Any:
+    return reader(ReadDataStream(BytesIO(content)))
+
+
+def scan_mcap(data: bytes, verify_crc: bool = True, skip_topics: Collection[str] = ()) -> Scan:
+    """Scan MCAP bytes; return what is readable and the damage found.
+
+    Parameters
+    ----------
+    data : bytes
+        The file.
+    verify_crc : bool
+        Check the CRC of every decompressed chunk.
+    skip_topics : collection of str
+        Topics that need not be read: chunks holding only these are not decompressed.
+
+    Raises
+    ------
+    RecordingFormatError
+        The bytes do not start with the MCAP magic (not an MCAP file).
+    """
+    if len(data) < len(MAGIC) or data[: len(MAGIC)] != MAGIC:
+        what = "is empty" if not data else f"does not start with the MCAP magic ({data[:8]!r})"
+        if data and MAGIC.startswith(data):
+            what = f"truncated inside the MCAP magic after {len(data)} bytes"
+        raise RecordingFormatError(f"not an MCAP recording: the file {what}")
+    scan = Scan()
+    view = memoryview(data)
+    chunks: list[_Chunk] = []
+    segments: list[tuple[int, memoryview, bool]] = []  # (file offset, records, chunked)
+    pos, n = len(MAGIC), len(data)
+    current: _Chunk | None = None
+    while pos < n:
+        if n - pos < RECORD.size:
+            scan.damage.append(
+                Damage("truncated", pos, "file ends inside a record header", n - pos)
+            )
+            break
+        op, length = RECORD.unpack_from(data, pos)
+        body, end = pos + RECORD.size, pos + RECORD.size + length
+        if end > n:
+            scan.damage.append(_torn(data, op, pos, body, n))
+            break
+        content = view[body:end]
+        try:
+            if op != Opcode.MESSAGE_INDEX:
+                current = None  # message indexes belong to the chunk right before them
+            if op == Opcode.CHUNK:
+                current = _chunk(content, pos)
+                chunks.append(current)
+                segments.append((pos, current.payload, True))
+            elif op == Opcode.MESSAGE_INDEX:
+                if current is not None:
+                    channel, count = INDEX_HEAD.unpack_from(content, 0)
+                    if count % 16 or 6 + count > length:
+                        raise ValueError(f"{count} bytes of entries in a {length}-byte record")
+                    current.indexes.append((channel, body + 6, count // 16))
+            elif op == Opcode.MESSAGE:
+                segments.append((pos, view[pos:end], False))
+            elif op == Opcode.SCHEMA:
+                schema = _parse(Schema.read, content)
+                scan.schemas[schema.id] = schema
+            elif op == Opcode.CHANNEL:
+                channel_record = _parse(Channel.read, content)
+                scan.channels[channel_record.id] = channel_record
+            elif op == Opcode.METADATA:
+                scan.metadata.append(_parse(Metadata.read, content))
+            elif op == Opcode.ATTACHMENT:
+                scan.attachments.append(_attachment(content, pos))
+            elif op == Opcode.HEADER:
+                scan.header = _parse(Header.read, content)
+            elif op == Opcode.STATISTICS:
+                scan.statistics = _parse(Statistics.read, content)
+            elif op == Opcode.DATA_END:
+                scan.data_end = True
+            elif op == Opcode.FOOTER:
+                scan.footer = True
+                if data[end : end + len(MAGIC)] != MAGIC:
+                    scan.damage.append(
+                        Damage("truncated", end, "closing MCAP magic missing", n - end)
+                    )
+                pos = n
+                continue
+        except Exception as error:  # mcap parsers raise EndOfFile, struct.error, ValueError
+            scan.damage.append(
+                Damage(
+                    "bad_record",
+                    pos,
+                    f"unreadable {_name(op)} record: {type(error).__name__}: {error}",
+                    length + RECORD.size,
+                )
+            )
+        pos = end
+    scan.chunk_count = len(chunks)
+    skip = {i for i, channel in scan.channels.items() if channel.topic in skip_topics}
+    _collect_messages(scan, data, segments, {c.offset: c for c in chunks}, verify_crc, skip)
+    return scan
+
+
+def _name(op: int) -> str:
+    try:
+        return Opcode(op).name.lower()
+    except ValueError:
+        return f"unknown (opcode 0x{op:02x})"
+
+
+def _torn(data: bytes, op: int, pos: int, body: int, n: int) -> Damage:
+    span = None
+    if op == Opcode.CHUNK and n - body >= 16:
+        span = struct.unpack_from("<QQ", data, body)
+    (length,) = struct.unpack_from("<Q", data, pos + 1)
+    return Damage(
+        "truncated",
+        pos,
+        f"file ends inside a {_name(op)} record ({length} bytes claimed, {n - body} left: "
+        "torn by a crash, or a corrupt length)",
+        n - pos,
+        span,
+    )
+
+
+def _chunk(content: memoryview, offset: int) -> _Chunk:
+    start, end, size, crc, name_length = CHUNK_HEAD.unpack_from(content, 0)
+    at = CHUNK_HEAD.size
+    compression = bytes(content[at : at + name_length]).decode()
+    at += name_length
+    (records_length,) = struct.unpack_from("<Q", content, at)
+    at += 8
+    if at + records_length > len(content):
+        raise ValueError(f"records length {records_length} exceeds the chunk record")
+    return _Chunk(offset, start, end, size, crc, compression, content[at : at + records_length])
+
+
+def _attachment(content: memoryview, offset: int) -> Attachment:
+    attachment = _parse(Attachment.read, content)
+    (stored,) = struct.unpack_from("<I", content, len(content) - 4)
+    if stored and zlib.crc32(content[:-4]) != stored:
+        raise ValueError(f"attachment {attachment.name!r}: CRC mismatch")
+    return attachment
+
+
+def _decompress(chunk: _Chunk, verify_crc: bool, zstd: zstandard.ZstdDecompressor) -> bytes:
+    if chunk.compression == "zstd":
+        records = zstd.decompress(chunk.payload, max_output_size=chunk.size)
+    elif chunk.compression == "lz4":
+        import lz4.frame
+
+        records = lz4.frame.decompress(chunk.payload)
+    elif chunk.compression == "":
+        records = bytes(chunk.payload)
+    else:
+        raise ValueError(f"unsupported compression {chunk.compression!r}")
+    if len(records) != chunk.size:
+        raise ValueError(f"decompressed to {len(records)} bytes, header says {chunk.size}")
+    if verify_crc and chunk.crc and zlib.crc32(records) != chunk.crc:
+        raise ValueError("CRC mismatch of the decompressed records")
+    return records
+
+
+def _collect_messages(scan: Scan, data: bytes, segments: list, chunks: dict[int, _Chunk],
+                      verify_crc: bool, skip: set[int]):
+    """Decompress each segment, then locate the message records of all of them.
+
+    Chunks indexed as holding only channels of ``skip`` are left out. Chunks with a message
+    index are located in one pass over all of them (:func:`_indexed`); other segments are
+    walked record by record.
+    """
+    buffers: list[bytes] = []
+    found: list[np.ndarray] = []  # rows: channel, sequence, log time, segment, start, stop
+    indexed: list[tuple[int, _Chunk]] = []  # (segment number, chunk)
+    zstd = zstandard.ZstdDecompressor()  # one per scan: not to be shared between threads
+    for number, (offset, records, chunked) in enumerate(segments):
+        chunk = chunks.get(offset) if chunked else None
+        if chunk is not None and chunk.indexes and skip.issuperset(c for c, _, _ in chunk.indexes):
+            scan.unread_channels.update(c for c, _, n in chunk.indexes if n)
+            buffers.append(b"")
+            continue
+        if chunk is not None:
+            try:
+                records = _decompress(chunk, verify_crc, zstd)
+            except Exception as error:  # zstd/lz4 raise their own error types
+                scan.damage.append(
+                    Damage(
+                        "corrupt_chunk",
+                        offset,
+                        f"chunk unreadable: {error}",
+                        len(chunk.payload),
+                        (chunk.start, chunk.end),
+                    )
+                )
+                records = b""
+        else:
+            records = bytes(records)
+        buffers.append(records)
+        if chunk is not None and chunk.indexes and records:
+            indexed.append((number, chunk))
+        else:
+            rows = _walk(scan, records, 0, len(records), offset)
+            rows[:, 3] = number
+            found.append(rows)
+    segments = Segments(buffers)
+    located, walked = _indexed(scan, data, segments, indexed)
+    found += walked
+    if any(len(rows) for rows in found):  # messages outside the located ones: into file order
+        rows = np.concatenate([located, *found])
+        rows = rows[np.lexsort((rows[:, 4], rows[:, 3]))]
+    else:
+        rows = located
+    for channel in np.unique(rows[:, 0]).tolist():
+        mine = rows[rows[:, 0] == channel]
+        scan.messages[channel] = ChannelMessages(
+            mine[:, 2].copy(), mine[:, 1].copy(), segments, mine[:, 3:].copy()
+        )
+
+
+def _indexed(scan: Scan, data: bytes, segments: Segments, indexed: list[tuple[int, _Chunk]]):
+    """Locate the messages of the ``indexed`` chunks with their message indexes.
+
+    Returns the located rows (channel, sequence, log time, segment, start, stop; in file
+    order) and the rows found by walking: chunks whose index does not match them (reported as
+    ``bad_index``), and byte ranges between indexed messages (schemas, channels, ...).
+    numba is imported here, on first use, so that writing a recording does not load it.
+    """
+    from ratings.recording._index import gather_entries, locate_messages
+
+    if not indexed:
+        return np.empty((0, 6), np.int64), []
+    arena, offsets = segments.arena()
+    numbers = np.array([number for number, _ in indexed], np.int64)
+    sizes = np.array([len(segments[number]) for number in numbers.tolist()], np.int64)
+    records = np.array([r for _, chunk in indexed for r in chunk.indexes], np.int64)
+    counts = records[:, 2]
+    offset, log = np.empty((2, int(counts.sum())), np.int64)
+    gather_entries(np.frombuffer(data, np.uint8), records[:, 1], counts, offset, log)
+    channel = np.repeat(records[:, 0], counts)
+    records_per_chunk = np.array([len(chunk.indexes) for _, chunk in indexed], np.int64)
+    per_chunk = np.add.reduceat(counts, np.cumsum(records_per_chunk) - records_per_chunk)
+    first = np.r_[0, np.cumsum(per_chunk)]
+    rows = np.empty((len(offset), 6), np.int64)
+    bad = np.zeros(len(indexed), bool)
+    holes = np.empty((len(offset) + len(indexed), 3), np.int64)
+    n_holes = locate_messages(arena, offsets[numbers], sizes, numbers, first, offset, channel,
+                              log, rows, bad, holes)
+    walked = []
+    if bad.any():
+        rows = rows[~np.repeat(bad, per_chunk)]
+    for j in np.flatnonzero(bad).tolist():
+        number, chunk = indexed[j]
+        scan.damage.append(Damage("bad_index", chunk.offset,
+                                  "message index does not match the chunk; chunk walked"))
+        walked.append(_numbered(_walk(scan, segments[number], 0, int(sizes[j]), chunk.offset),
+                                number))
+    for j, a, b in holes[:n_holes].tolist():
+        number, chunk = indexed[j]
+        walked.append(_numbered(_walk(scan, segments[number], a, b, chunk.offset), number))
+    return rows, walked
+
+
+def _numbered(rows: np.ndarray, number: int) -> np.ndarray:
+    rows[:, 3] = number
+    return rows
+
+
+def _walk(scan: Scan, blob: bytes, start: int, stop: int, file_offset: int) -> np.ndarray:
+    """Walk the records in ``blob[start:stop]``; register schemas/channels, return messages."""
+    found = []
+    view = memoryview(blob)
+    pos = start
+    while pos < stop:
+        if stop - pos < RECORD.size:
+            scan.damage.append(
+                Damage("bad_record", file_offset, "chunk ends inside a record header", stop - pos)
+            )
+            break
+        op, length = RECORD.unpack_from(blob, pos)
+        end = pos + RECORD.size + length
+        if end > stop:
+            scan.damage.append(
+                Damage(
+                    "bad_record", file_offset, f"{_name(op)} record overruns its chunk", stop - pos
+                )
+            )
+            break
+        content = view[pos + RECORD.size : end]
+        try:
+            if op == Opcode.MESSAGE:
+                channel, sequence, log_time, _ = MESSAGE_HEAD.unpack_from(blob, pos + 9)
+                found.append((channel, sequence, log_time, 0, pos + MESSAGE_FIXED, end))
+            elif op == Opcode.SCHEMA:
+                schema = _parse(Schema.read, content)
+                scan.schemas[schema.id] = schema
+            elif op == Opcode.CHANNEL:
+                channel_record = _parse(Channel.read, content)
+                scan.channels[channel_record.id] = channel_record
+        except Exception as error:  # malformed record content
+            scan.damage.append(
+                Damage(
+                    "bad_record",
+                    file_offset,
+                    f"unreadable {_name(op)} record in a chunk: {error}",
+                    end - pos,
+                )
+            )
+        pos = end
+    return np.array(found, np.int64).reshape(-1, 6)

@@ -1,0 +1,198 @@
+"""Synthetic participants: planted parameters, the generated ratings, and their recovery."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+
+import numpy as np
+import pytest
+
+from analysis.rating_model import RatedSeries, fit_rating_model
+from mca_runtime.manoeuvres.catalogue import load_manoeuvre
+from ratings.scale import KnobCalibration
+from study.cli.participant import run_add
+from study.exceptions import SyntheticModelError
+from study.store.folder import Study
+from study.synthetic.participant import (
+    BLOCK,
+    PlantedParameters,
+    SyntheticTrial,
+    block_means,
+    correlation,
+    draw_demographics,
+    draw_planted,
+    knob_raw,
+    latent_rating,
+    load_population,
+    posthoc_rating,
+    section_rating,
+    stream,
+)
+from tests.study.session_helpers import TRAINING, create_study
+
+KNOB = KnobCalibration(0.0, 1023.0)
+
+
+def _planted(participant: str = "P01", seed: int = 11, **changes) -> PlantedParameters:
+    return dataclasses.replace(draw_planted(seed, participant, KNOB), **changes)
+
+
+def _drive_omi(scale: float, seed: int) -> np.ndarray:
+    """An OMI series: the training course's motion minus a scaled copy, plus smooth noise."""
+    vehicle = load_manoeuvre("training")
+    reference = np.hstack([vehicle.f - [0.0, 0.0, 9.81], vehicle.omega])
+    rng = np.random.default_rng(seed)
+    wobble = np.cumsum(rng.normal(0, 0.002, reference.shape), axis=0)
+    return reference * (1.0 - scale) + wobble
+
+
+def test_planted_parameters_are_a_pure_function_of_study_seed_and_id():
+    a, again, other = _planted("P01"), _planted("P01"), _planted("P02")
+    assert a == again and a != other
+    assert a.window == other.window                       # one planted model per study
+    assert np.allclose(np.array(a.weights) / a.gain, np.array(other.weights) / other.gain)
+    assert _planted("P01", seed=12).population_weights != a.population_weights
+    population = load_population()
+    assert population.window[0] <= a.window <= population.window[1]
+    assert min(a.weights) >= 0 and a.knob == {"raw_min": 0.0, "raw_max": 1023.0,
+                                              "resolution": 1.0}
+    stored = json.loads(json.dumps(a.to_json()))
+    assert PlantedParameters.from_json(stored) == a
+    assert stored["channels"] == ["f_x", "f_y", "f_z", "omega_x", "omega_y", "omega_z"]
+
+
+def test_drop_outs_and_inconsistent_raters_occur_at_the_set_rates():
+    population = dataclasses.replace(load_population(), dropout_probability=0.3,
+                                     inconsistent_fraction=0.2)
+    drawn = [draw_planted(3, f"S{i:04d}", KNOB, population) for i in range(2000)]
+    dropouts = np.mean([p.dropout_at is not None for p in drawn])
+    inconsistent = np.mean([not p.consistent for p in drawn])
+    assert abs(dropouts - 0.3) < 3 * np.sqrt(0.3 * 0.7 / 2000)
+    assert abs(inconsistent - 0.2) < 3 * np.sqrt(0.2 * 0.8 / 2000)
+    assert all(0.1 <= p.dropout_at <= 0.9 for p in drawn if p.dropout_at is not None)
+    assert all(p.signal_fraction == 1.0 for p in drawn if p.consistent)
+
+
+def test_latent_rating_is_eq_6_1_with_gain_offset_and_noise():
+    p = _planted()
+    omi = _drive_omi(0.6, 1)
+    noise = stream(1, "noise").standard_normal(omi.shape[0] // BLOCK + 1)
+    rating = latent_rating(p, omi, noise)
+    # independent reference: block means by a loop, the moving average by convolution
+    m = -(-omi.shape[0] // BLOCK)
+    blocks = np.array([omi[j * BLOCK:(j + 1) * BLOCK].mean(axis=0) for j in range(m)])
+    x = np.abs(blocks) @ np.array(p.weights)
+    moving = np.convolve(x, np.ones(p.window) / p.window)[:m]
+    assert np.allclose(rating, moving + p.offset + p.noise_sd * noise[:m], atol=1e-12)
+
+
+def test_the_knob_quantises_to_its_resolution_and_stops_at_its_ends():
+    p = _planted()
+    raw = knob_raw(p, np.array([-3.0, 0.0, 0.04, 5.0, 9.996, 10.0, 14.0]))
+    assert raw.tolist() == [0.0, 0.0, 4.0, 512.0, 1023.0, 1023.0, 1023.0]
+    coarse = dataclasses.replace(p, knob={"raw_min": 0.0, "raw_max": 1023.0, "resolution": 8.0})
+    assert np.all(knob_raw(coarse, np.linspace(0, 10, 97)) % 8 == 0)
+
+
+def test_the_analysis_recovers_the_planted_weights_and_window():
+    p = _planted("P07", noise_sd=0.1, offset=0.4)
+    series = []
+    for k, scale in enumerate((0.6, 0.75, 0.9)):   # ratings stay below the end stop 10
+        omi = _drive_omi(scale, k)
+        trial = SyntheticTrial(p, 11, k + 1, 1, omi.shape[0])
+        raw = trial.rate_in_advance(omi)
+        cr = block_means(p.calibration.ratings(raw))          # what the recording gives
+        series.append(RatedSeries(block_means(omi), cr, "P07", f"scale {scale}"))
+    fit = fit_rating_model(series, n_max=10, offset="free")
+    assert fit.model.window == p.window
+    assert fit.model.offset == pytest.approx(p.offset, abs=0.1)
+    share = np.abs(np.vstack([s.omi for s in series])).mean(axis=0) * np.array(p.weights)
+    strong = share > 0.1 * share.sum()                     # channels that shape the rating
+    assert strong.sum() >= 2
+    assert np.allclose(np.array(fit.model.weights)[strong], np.array(p.weights)[strong],
+                       rtol=0.1)
+    assert fit.rms < 0.15
+
+
+def test_consistent_raters_repeat_themselves_inconsistent_ones_do_not():
+    omi = _drive_omi(0.5, 3)
+    consistent = _planted("P01", consistent=True, signal_fraction=1.0)
+    odd = _planted("P01", consistent=False, signal_fraction=0.1)
+    for planted, (low, high) in ((consistent, (0.8, 1.0)), (odd, (-1.0, 0.4))):
+        first = SyntheticTrial(planted, 11, 3, 1, omi.shape[0])
+        second = SyntheticTrial(planted, 11, 7, 1, omi.shape[0])
+        first.rate_in_advance(omi)
+        second.rate_in_advance(omi)
+        assert low <= correlation(first.rating(), second.rating()) <= high
+
+
+def test_posthoc_follows_the_peak_and_may_exceed_ten_section_ratings_stay_on_the_scale():
+    p = _planted(posthoc={"slope": 1.0, "intercept": 0.5, "sd": 0.0},
+                 section={"mean_share": 0.5, "bias": 0.0, "sd": 0.0})
+    rng = np.random.default_rng(0)
+    assert posthoc_rating(p, [1.0, 12.0, 3.0], rng) == 12.5
+    assert posthoc_rating(p, [-4.0, -3.0], rng) == 0.0
+    assert section_rating(p, [2.0, 4.0], rng) == 3.5          # (3 + 4) / 2
+    assert section_rating(p, [9.0, 20.0], rng) == 10.0
+    noisy = _planted()
+    values = [posthoc_rating(noisy, [4.0], np.random.default_rng(i)) for i in range(50)]
+    assert all(v >= 0 and (2 * v).is_integer() for v in values)
+
+
+def test_closed_loop_ratings_come_from_what_was_seen_so_far():
+    p = _planted(section={"mean_share": 1.0, "bias": 0.0, "sd": 0.0})
+    omi = _drive_omi(0.5, 4)[:2000]
+    sections = np.repeat([1, 2], 1000)
+    trial = SyntheticTrial(p, 11, 1, 1, omi.shape[0])
+    for k in range(1000):
+        trial.observe(omi[k], int(sections[k]))
+    first = trial.section(1)
+    expected = latent_rating(p, omi[:1000], stream(11, "P01", 1, 1, "noise").standard_normal(100))
+    assert first == pytest.approx(round(expected.mean() * 2) / 2)
+    for k in range(1000, 2000):
+        trial.observe(omi[k], int(sections[k]))
+    assert trial.rating()[:50].tolist() == pytest.approx(expected[:50].tolist())
+    with pytest.raises(SyntheticModelError, match="more samples than the 2000"):
+        trial.observe(omi[0], 2)
+
+
+def test_demographics_are_plausible_and_deterministic():
+    drawn = [draw_demographics(5, f"P{i}") for i in range(300)]
+    assert drawn[0] == draw_demographics(5, "P0")
+    assert all(23 <= d["age"] <= 59 and d["licence"] and d["mileage_km"] >= 0 for d in drawn)
+    assert {d["experience"] for d in drawn} == {"0", "1-3", "4-6", ">6"}
+    assert 0.1 < np.mean([d["gender"] == "female" for d in drawn]) < 0.35
+
+
+def test_a_broken_population_file_names_the_key(tmp_path):
+    text = (load_population.__globals__["protocols"].data_path(
+        "synthetic", "participant-model.toml").read_text())
+    bad = tmp_path / "model.toml"
+    bad.write_text(text.replace("noise_sd = [0.15, 0.40]", "noise_sd = [0.4, 0.15]"))
+    with pytest.raises(SyntheticModelError, match=r"\[individual\]: noise_sd: expected \[lo, hi\]"):
+        load_population(bad)
+    bad.write_text(text.replace("weights = [1.5, 2.0, 1.0, 10.0, 10.0, 8.0]", "weights = [1]"))
+    with pytest.raises(SyntheticModelError, match="weights: expected 6 numbers >= 0"):
+        load_population(bad)
+    with pytest.raises(SyntheticModelError, match="version: expected 1"):
+        PlantedParameters.from_json({"version": 0})
+
+
+def test_participant_add_synthetic_stores_planted_parameters_and_the_flag(tmp_path, capsys):
+    study = create_study(tmp_path, TRAINING)
+    folder = study.directory
+    study.close()
+    args = dict(dir=folder, id="S01", age=None, gender=None, experience=None, mileage=None,
+                licence=None, synthetic=True)
+    run_add(type("Args", (), args)())
+    assert "planted: weights" in capsys.readouterr().out
+    with Study.open(folder) as study:
+        person = study.participant("S01")
+        assert person.synthetic and person.age is not None
+        assert PlantedParameters.from_json(person.planted) == draw_planted(study.seed, "S01",
+                                                                           study.protocol.knob)
+    run_add(type("Args", (), {**args, "id": "R01", "synthetic": False, "age": 30})())
+    with Study.open(folder) as study:
+        person = study.participant("R01")
+        assert not person.synthetic and person.planted is None
