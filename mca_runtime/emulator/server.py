@@ -30,10 +30,19 @@ RESET). Further:
 
 * Every COMMAND is acknowledged by a STATUS (``accepted`` = executed; state, drive, actual
   pose, counters) echoing its ``sent_ns``; duplicates are counted and not acknowledged.
-  Only the port that started the drive may command it.
+* **Only the client that started the drive is obeyed.** A START (from any local port while no
+  drive runs) makes its port the drive's peer and its header nonce the drive's nonce; every
+  datagram of the drive carries that nonce. COMMAND and CONTROL are obeyed only from the peer
+  port with the drive's nonce; anything else is counted by reason (:attr:`EmulatorSummary.
+  bad_datagrams`) and changes nothing — a START from another port while driving is refused
+  with a BUSY fault, a STOP from another port is ignored.
 * In real-time mode, no command for ``command_timeout_cycles`` cycles while driving gives
   one COMMAND_TIMEOUT fault per outage (the pose simply stays where it is).
-* Undecodable datagrams are counted by reason and answered with a BAD_DATAGRAM fault.
+* Undecodable datagrams are counted by reason; the peer (only the peer, at most once a second
+  per reason, so a flood is never amplified) gets a BAD_DATAGRAM fault saying why.
+* Faults are logged at INFO level and counted in the summary (``cuelab sim emulate`` prints
+  it at the end); the lockstep COMMAND_TIMEOUT of a slow client, for instance, shows there
+  once with its count instead of once per occurrence.
 
 The driving simulation runs on regardless of the motion system's state, as a real one does.
 Settings and the summary are in :mod:`mca_runtime.emulator.config`.
@@ -143,6 +152,8 @@ class Emulator(LoopbackEndpoint):
         self._next_send_ns = 0
         self._wait_since_ns = 0
         self._timeout_reported = False
+        self._nonce = 0  # the running drive's (from its START)
+        self._bad_fault_ns: dict[str, int] = {}  # reason → when the peer was last told
 
     # -- lifecycle ------------------------------------------------------------------------
 
@@ -253,7 +264,8 @@ class Emulator(LoopbackEndpoint):
         stream = (type(message), port)
         seq = self._seq[stream]
         self._seq[stream] += 1
-        self._open_socket().send(encode(message, seq, time.monotonic_ns()), port)
+        self._open_socket().send(encode(message, seq, time.monotonic_ns(), nonce=self._nonce),
+                                 port)
 
     def _status(self, port: int, ack: Header | None = None, accepted: bool = True,
                 count: int = 0, executed: int = 0) -> None:
@@ -287,7 +299,7 @@ class Emulator(LoopbackEndpoint):
             t=fields.pop("t", self._system.t),
             **fields,
         )
-        _log.warning("emulator fault %s: %s", code.name.lower(), message.text)
+        _log.info("emulator fault %s: %s", code.name.lower(), message.text)
         if port:
             self._send(message, port)
 
@@ -302,7 +314,8 @@ class Emulator(LoopbackEndpoint):
             sample, stop = self._motion.sample(k), k + 1
             knob = math.nan if self._knob is None else float(self._knob(sample))
             message = VehicleStateMessage(sample, knob)
-        self._open_socket().send(encode(message, k, time.monotonic_ns()), self._peer_port)
+        datagram = encode(message, k, time.monotonic_ns(), nonce=self._nonce)
+        self._open_socket().send(datagram, self._peer_port)
         self._counts["samples_sent"] += stop - k
         self._counts["samples_sent_run"] += stop - k
         self._next_k = stop
@@ -373,20 +386,21 @@ class Emulator(LoopbackEndpoint):
     # -- internals: receiving -------------------------------------------------------------
 
     def _handle(self, datagram: Datagram) -> None:
+        port = datagram.source[1]
         try:
             header, message = datagram.decode()
         except ProtocolError as error:
             self._bad[error.reason] += 1
-            reply = datagram.source[1] if datagram.source[0] == LOOPBACK else 0
-            self._fault(reply, FaultCode.BAD_DATAGRAM, text=str(error))
+            if datagram.source == (LOOPBACK, self._peer_port):
+                self._tell_peer(error.reason, str(error))
             return
-        port = datagram.source[1]
-        command = isinstance(message, CommandMessage | CommandBlockMessage)
-        if command and port != self._peer_port:
-            self._bad["not_peer"] += 1
-            text = (f"{header.type.name} from port {port}; the drive was started from port "
-                    f"{self._peer_port}")
-            self._fault(port, FaultCode.BAD_DATAGRAM, header, text=text)
+        driving = self._drive == DriveState.DRIVING
+        starting = isinstance(message, ControlMessage) and message.action == ControlAction.START
+        from_peer = port == self._peer_port and header.nonce == self._nonce
+        if starting and (not driving or port == self._peer_port):  # a START brings a new nonce
+            self._on_control(header, message, datagram)
+        elif not from_peer:
+            self._refuse_stranger(header, message, port)
         elif isinstance(message, CommandMessage):
             self._on_command(header, message, datagram)
         elif isinstance(message, CommandBlockMessage):
@@ -395,8 +409,31 @@ class Emulator(LoopbackEndpoint):
             self._on_control(header, message, datagram)
         else:
             self._bad["direction"] += 1
-            text = f"{header.type.name} is sent by the simulator, never received"
-            self._fault(port, FaultCode.BAD_DATAGRAM, header, text=text)
+            self._tell_peer("direction", f"{header.type.name} is sent by the simulator, "
+                            "never received")
+
+    def _refuse_stranger(self, header: Header, message: Message, port: int) -> None:
+        """Count a datagram from a port or with a nonce that is not the drive's; obey nothing.
+
+        A START while another client drives is answered (BUSY, at most once a second), so a
+        second session learns why; everything else is only counted.
+        """
+        reason = "not_peer" if port != self._peer_port else "wrong_nonce"
+        self._bad[reason] += 1
+        if isinstance(message, ControlMessage) and message.action == ControlAction.START:
+            now_ns = time.monotonic_ns()
+            if now_ns - self._bad_fault_ns.get(f"busy:{port}", 0) >= 1e9:
+                self._bad_fault_ns[f"busy:{port}"] = now_ns
+                text = f"busy: a drive started from port {self._peer_port} is running"
+                self._fault(port, FaultCode.BUSY, header, text=text)
+                self._status(port, header, accepted=False)
+
+    def _tell_peer(self, reason: str, text: str) -> None:
+        """Send the drive's peer a BAD_DATAGRAM fault, at most once a second per reason."""
+        now_ns = time.monotonic_ns()
+        if self._peer_port and now_ns - self._bad_fault_ns.get(reason, 0) >= 1e9:
+            self._bad_fault_ns[reason] = now_ns
+            self._fault(self._peer_port, FaultCode.BAD_DATAGRAM, text=text)
 
     def _on_control(self, header: Header, message: ControlMessage, datagram: Datagram) -> None:
         port = datagram.source[1]
@@ -423,6 +460,9 @@ class Emulator(LoopbackEndpoint):
         self._status(port, header)
 
     def _on_start(self, header: Header, message: ControlMessage, port: int) -> None:
+        # The client that sends START (while no other drives) is the peer from now on, also
+        # when the START is refused: its nonce answers it, and it may RESET a latched e-stop.
+        self._peer_port, self._nonce = port, header.nonce
         refusal = None
         if message.lockstep != self.config.lockstep:
             modes = {True: "lockstep", False: "real time"}

@@ -19,9 +19,18 @@ runs are always per sample.
 
 The bridge has no thread: every call reads whatever datagrams are waiting and processes them
 in arrival order, with the host receive times the socket recorded (:mod:`mca_runtime.link.udp`).
-Nothing is dropped silently: lost, duplicated, late (out of order), stale (outside a run) and
-malformed datagrams are counted (:meth:`Bridge.statistics`) and reported as events
-(:meth:`Bridge.drain_events`, kind ``datagram_*``), as are simulator faults and state
+
+**Only the established peer is heard.** Every CONTROL START carries a fresh random 64-bit
+nonce; a datagram is part of the drive only if it comes from the simulator's address and port
+(``127.0.0.1:simulator_port``) and carries that nonce. Anything else — another local port, a
+stale or guessed nonce, a malformed datagram, a message type cuelab sends but never receives —
+is counted by reason and never changes the link's state (a spoofed STATUS cannot end a drive);
+the counts since the last summary are reported as one ``datagrams_refused`` event per second
+at most, so a flood of bad datagrams neither stops the drive nor floods the recording.
+
+Nothing is dropped silently: lost, duplicated, late (out of order) and stale (of this drive's
+nonce, outside the run) datagrams are counted (:meth:`Bridge.statistics`) and reported as
+events (:meth:`Bridge.drain_events`, kind ``datagram_*``), as are simulator faults and state
 changes. A vehicle state missing for longer than the timeout raises :class:`BridgeTimeout`
 (after recording a ``bridge_timeout`` event); the session marks the trial a technical failure.
 
@@ -32,6 +41,7 @@ settings and the received records are in :mod:`mca_runtime.link.config`.
 from __future__ import annotations
 
 import math
+import secrets
 import time
 from array import array
 from collections import Counter, deque
@@ -92,6 +102,10 @@ class Bridge(LoopbackEndpoint):
         self._last_status: StatusMessage | None = None
         self._events: list[McaEvent] = []
         self._running = False
+        self._nonce = secrets.randbits(64)
+        self._peer = (LOOPBACK, config.simulator_port)
+        self._refused_since: Counter[str] = Counter()  # refused since the last summary event
+        self._refusal_summary_ns = 0
         self._reset_run()
 
     # -- lifecycle ------------------------------------------------------------------------
@@ -164,6 +178,8 @@ class Bridge(LoopbackEndpoint):
             raise BridgeConfigError(f"block: blocks of samples (block {block}) are exchanged in "
                                     "lockstep only; a real-time run sends single samples")
         self._running = False
+        self._summarize_refusals(force=True)  # those of the time between drives
+        self._nonce = secrets.randbits(64)  # this drive's: only datagrams carrying it count
         self._start_seq = self._control_seq
         ack = self._control(ControlMessage(ControlAction.START, self.config.lockstep, scenario,
                                            block))
@@ -186,6 +202,7 @@ class Bridge(LoopbackEndpoint):
         except BridgeTimeout as error:
             self._event("stop_unacknowledged", reason=str(error))
         self._running = False
+        self._summarize_refusals(force=True)
         return self.statistics()
 
     def reset_fault(self) -> StatusMessage:
@@ -317,6 +334,8 @@ class Bridge(LoopbackEndpoint):
         """Read and process every waiting datagram (statuses, faults, vehicle states)."""
         for datagram in self._open_socket().receive_all():
             self._process(datagram)
+        if self._refused_since:
+            self._summarize_refusals(force=False)
 
     def drain_events(self) -> list[McaEvent]:
         """Return the events since the last call (``/trial/events`` records) and forget them."""
@@ -365,7 +384,6 @@ class Bridge(LoopbackEndpoint):
         self._pending: deque[ReceivedVehicle] = deque()
         self._pending_blocks: deque[ReceivedBlock] = deque()
         self._latest: ReceivedVehicle | ReceivedBlock | None = None
-        self._vehicle_port: int | None = None  # vehicle states of a run come from one sender
         self._newest_t = 0.0
         self._last_vehicle_ns = time.monotonic_ns()
         self._commands_sent = 0
@@ -379,7 +397,8 @@ class Bridge(LoopbackEndpoint):
         self._finished = False
 
     def _send(self, message: Message, seq: int, port: int) -> None:
-        self._open_socket().send(encode(message, seq, time.monotonic_ns()), port)
+        datagram = encode(message, seq, time.monotonic_ns(), nonce=self._nonce)
+        self._open_socket().send(datagram, port)
 
     def _control(self, message: ControlMessage) -> StatusMessage:
         seq = self._control_seq
@@ -417,27 +436,39 @@ class Bridge(LoopbackEndpoint):
         self._event("bridge_timeout", age_ms=age_s * 1e3, limit_ms=limit_s * 1e3)
         raise BridgeTimeout(message)
 
+    def _refuse(self, reason: str) -> None:
+        """Count a datagram that is not part of the drive (summarised by :meth:`poll`)."""
+        self._bad[reason] += 1
+        self._refused_since[reason] += 1
+
+    def _summarize_refusals(self, force: bool) -> None:
+        """One ``datagrams_refused`` event with the counts since the last, at most 1 per s."""
+        now_ns = time.monotonic_ns()
+        if not self._refused_since or (not force and now_ns - self._refusal_summary_ns < 1e9):
+            return
+        counts, self._refused_since = dict(self._refused_since), Counter()
+        self._refusal_summary_ns = now_ns
+        self._event("datagrams_refused", total=sum(counts.values()), **counts)
+
     def _process(self, datagram: Datagram) -> None:
+        if datagram.source != self._peer:
+            self._refuse("foreign_port" if datagram.source[0] == LOOPBACK else "foreign")
+            return
         try:
             header, message = datagram.decode()
         except ProtocolError as error:
-            self._bad[error.reason] += 1
-            self._event("datagram_bad", reason=error.reason, error=str(error), **_times(datagram))
+            self._refuse(error.reason)
             return
-        if isinstance(message, VehicleStateMessage | VehicleBlockMessage):
+        if header.nonce != self._nonce:
+            self._refuse("wrong_nonce")
+        elif isinstance(message, VehicleStateMessage | VehicleBlockMessage):
             self._on_vehicle(header.seq, header.sent_ns, message, datagram)
         elif isinstance(message, StatusMessage):
             self._on_status(header.seq, message, datagram)
         elif isinstance(message, FaultMessage):
             self._on_fault(header.seq, message, datagram)
         else:
-            self._bad["direction"] += 1
-            self._event(
-                "datagram_bad",
-                reason="direction",
-                error=f"{header.type.name} is sent by cuelab, never received",
-                **_times(datagram),
-            )
+            self._refuse("direction")  # a type cuelab sends, never receives
 
     def _classify(self, tracker: SequenceTracker, seq: int, datagram: Datagram,
                   count: int = 0) -> str:
@@ -461,13 +492,6 @@ class Bridge(LoopbackEndpoint):
             self._stale += 1
             self._event("datagram_stale", stream="vehicle", seq=seq, **_times(datagram))
             return
-        port = datagram.source[1]
-        if self._vehicle_port not in (None, port):
-            self._bad["other_sender"] += 1
-            error = f"vehicle state from port {port}; this run's come from {self._vehicle_port}"
-            self._event("datagram_bad", reason="other_sender", error=error, **_times(datagram))
-            return
-        self._vehicle_port = port
         block = isinstance(message, VehicleBlockMessage)
         count = message.records.shape[0] if block else 0
         kind = self._classify(self._vehicle_tracker, seq, datagram, count)

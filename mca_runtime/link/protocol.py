@@ -1,19 +1,23 @@
 """The cuelab ↔ simulator UDP protocol: datagram layouts, codec, loopback addresses.
 
-Every datagram is one message: a 20-byte header followed by a fixed-size payload, all fields
+Every datagram is one message: a 28-byte header followed by a fixed-size payload, all fields
 **little endian**, with no implicit padding (:mod:`struct` format ``"<…"``; ``x`` are
 explicit zero pad bytes). The full description, with the sequence of a session, is
 ``docs/bridge-udp.md``.
 
-Header (:data:`HEADER`, ``"<4sBBHIq"``, 20 bytes)::
+Header (:data:`HEADER`, ``"<4sBBHIqQ"``, 28 bytes)::
 
     magic          4s   b"CUEL"
-    version        u8   PROTOCOL_VERSION (2)
+    version        u8   PROTOCOL_VERSION (3)
     type           u8   MessageType
     payload_length u16  bytes after the header (fixed per type)
     seq            u32  sequence number of the sender's stream of this type (a block: of
                         its first sample)
     sent_ns        i64  sender's CLOCK_MONOTONIC at sending [ns] (time.monotonic_ns())
+    nonce          u64  the drive's random nonce: chosen by cuelab for each CONTROL START,
+                        echoed by the simulator in every datagram of that drive and carried
+                        by every later datagram of cuelab's; a datagram with another nonce is
+                        not part of the drive (counted, never obeyed)
 
 Payloads (SI units, radians; ``NO_SEQ`` = 0xFFFFFFFF means "none")::
 
@@ -104,9 +108,9 @@ __all__ = [
 ]
 
 MAGIC = b"CUEL"
-PROTOCOL_VERSION = 2
-HEADER = struct.Struct("<4sBBHIq")
-"""magic, version, type, payload_length, seq, sent_ns (20 bytes, little endian)."""
+PROTOCOL_VERSION = 3
+HEADER = struct.Struct("<4sBBHIqQ")
+"""magic, version, type, payload_length, seq, sent_ns, nonce (28 bytes, little endian)."""
 NO_SEQ = 0xFFFF_FFFF
 """Sequence-number value meaning "none" in payload fields (never used as a header seq)."""
 LOOPBACK = "127.0.0.1"
@@ -171,6 +175,8 @@ class FaultCode(IntEnum):
     """START asked for real-time when the simulator runs lockstep, or vice versa."""
     SCENARIO = 6
     """START named a scenario the driving simulation cannot load (text says why)."""
+    BUSY = 7
+    """A CONTROL from a port that did not start the running drive (refused, text says who)."""
 
 
 class ControlAction(IntEnum):
@@ -190,6 +196,8 @@ class Header:
     type: MessageType
     seq: int
     sent_ns: int
+    nonce: int = 0
+    """The drive's nonce (64-bit unsigned) the datagram carries."""
 
 
 @dataclass(frozen=True)
@@ -414,7 +422,7 @@ def _pack(message: Message) -> tuple[MessageType, bytes]:
     raise TypeError(f"message: expected one of {Message}, got {type(message).__name__}")
 
 
-def encode(message: Message, seq: int, sent_ns: int) -> bytes:
+def encode(message: Message, seq: int, sent_ns: int, *, nonce: int) -> bytes:
     """Encode one message as a datagram.
 
     Parameters
@@ -424,6 +432,8 @@ def encode(message: Message, seq: int, sent_ns: int) -> bytes:
         Sequence number in the sender's stream of this type, 0 ≤ seq < :data:`NO_SEQ`.
     sent_ns : int
         Sender's monotonic clock now [ns].
+    nonce : int
+        The drive's nonce, 0 ≤ nonce < 2**64 (the header field).
 
     Raises
     ------
@@ -438,7 +448,7 @@ def encode(message: Message, seq: int, sent_ns: int) -> bytes:
             raise ProtocolError("field", f"seq: the block's last sample {last} must be < {NO_SEQ}")
     try:
         kind, payload = _pack(message)
-        header = HEADER.pack(MAGIC, PROTOCOL_VERSION, kind, len(payload), seq, sent_ns)
+        header = HEADER.pack(MAGIC, PROTOCOL_VERSION, kind, len(payload), seq, sent_ns, nonce)
     except struct.error as error:
         raise ProtocolError("field", f"{type(message).__name__}: {error}") from None
     return header + payload
@@ -533,7 +543,7 @@ def decode(datagram: bytes) -> tuple[Header, Message]:
             "short",
             f"datagram of {len(datagram)} bytes is shorter than the {HEADER.size}-byte header",
         )
-    magic, version, kind, length, seq, sent_ns = HEADER.unpack_from(datagram)
+    magic, version, kind, length, seq, sent_ns, nonce = HEADER.unpack_from(datagram)
     if magic != MAGIC:
         raise ProtocolError("magic", f"header magic: expected {MAGIC!r}, got {magic!r}")
     if version != PROTOCOL_VERSION:
@@ -557,7 +567,7 @@ def decode(datagram: bytes) -> tuple[Header, Message]:
         if seq + n - 1 >= NO_SEQ:
             raise ProtocolError("field", f"{kind.name}: samples {seq}-{seq + n - 1} pass "
                                 f"{NO_SEQ - 1}")
-        return Header(kind, seq, sent_ns), _unpack_block(kind, datagram)
+        return Header(kind, seq, sent_ns, nonce), _unpack_block(kind, datagram)
     expected = _PAYLOADS[kind].size
     if length != expected or carried != length:
         raise ProtocolError(
@@ -565,7 +575,7 @@ def decode(datagram: bytes) -> tuple[Header, Message]:
             f"{kind.name}: expected a {expected}-byte payload, header says {length} and "
             f"the datagram carries {carried}",
         )
-    return Header(kind, seq, sent_ns), _unpack(kind, datagram[HEADER.size :])
+    return Header(kind, seq, sent_ns, nonce), _unpack(kind, datagram[HEADER.size :])
 
 
 def check_loopback(host: str, port: int, what: str, allow_ephemeral: bool = False) -> None:

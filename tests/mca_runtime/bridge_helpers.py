@@ -54,6 +54,8 @@ class FakePeer:
         self.socket = LoopbackSocket()
         self.port = self.socket.port
         self.bridge_port = 0
+        self.nonce = 0
+        """The nonce of the bridge's newest datagram (its drive's; echoed in every send)."""
         self._status_seq = 0
 
     def send(self, data: bytes) -> None:
@@ -62,7 +64,7 @@ class FakePeer:
     def send_vehicle(self, seq: int, motion: VehicleMotion, k: int | None = None) -> None:
         sample = motion.sample(seq if k is None else k)
         message = VehicleStateMessage(sample, knob_raw=0.25 * seq)
-        self.send(encode(message, seq, time.monotonic_ns()))
+        self.send(encode(message, seq, time.monotonic_ns(), nonce=self.nonce))
 
     def send_status(self, drive: DriveState, ack=None, last_vehicle_seq: int = 0) -> None:
         header, _ = ack if ack is not None else (None, None)
@@ -80,7 +82,7 @@ class FakePeer:
             t=0.0,
             pose=(0.0,) * 9,
         )
-        self.send(encode(status, self._status_seq, time.monotonic_ns()))
+        self.send(encode(status, self._status_seq, time.monotonic_ns(), nonce=self.nonce))
         self._status_seq += 1
 
     def receive(self, kind: MessageType, timeout: float = 2.0):
@@ -90,7 +92,7 @@ class FakePeer:
             self.socket.wait(0.05)
             while (datagram := self.socket.receive()) is not None:
                 header, message = datagram.decode()
-                self.bridge_port = datagram.source[1]
+                self.bridge_port, self.nonce = datagram.source[1], header.nonce
                 if header.type == kind:
                     return header, message
         raise AssertionError(f"no {kind.name} within {timeout} s")

@@ -16,6 +16,7 @@ from mca_runtime.link.protocol import (
     ControlMessage,
     DriveState,
     FaultCode,
+    FaultMessage,
     MessageType,
     SimulatorState,
     encode,
@@ -206,12 +207,13 @@ def test_lost_duplicated_and_late_commands_are_counted_by_the_emulator():
     emulator = Emulator(EmulatorConfig(), DIM, MOTION).start_background()
     peer = FakePeer()
     peer.bridge_port = emulator.port
-    peer.send(encode(ControlMessage(ControlAction.START), 0, 0))
+    peer.send(encode(ControlMessage(ControlAction.START), 0, 0, nonce=0))
     peer.receive(MessageType.STATUS)
     for seq in (0, 1, 3, 3, 2, 6):
-        peer.send(encode(CommandMessage(quiet_command(0.0, seq)), seq, time.monotonic_ns()))
+        command = CommandMessage(quiet_command(0.0, seq))
+        peer.send(encode(command, seq, time.monotonic_ns(), nonce=0))
     acks = [peer.receive(MessageType.STATUS)[1].ack_seq for _ in range(5)]
-    peer.send(encode(ControlMessage(ControlAction.STOP), 1, 0))
+    peer.send(encode(ControlMessage(ControlAction.STOP), 1, 0, nonce=0))
     peer.receive(MessageType.STATUS)
     summary = emulator.stop()
     peer.close()
@@ -287,16 +289,52 @@ def test_restart_begins_a_new_run_and_knob_values_are_forwarded():
     assert [(c.received, c.lost, c.last_seq) for c in summary.command_links] == [(30, 0, 29)] * 2
 
 
-def test_bad_datagrams_are_counted_and_answered_with_a_fault():
+def test_bad_datagrams_are_counted_and_only_the_peer_is_told_once_a_second():
     emulator = Emulator(EmulatorConfig(), DIM, MOTION).start_background()
-    peer = FakePeer()
-    peer.bridge_port = emulator.port
-    peer.send(b"CUEL\x01\x01")
+    stranger, peer = FakePeer(), FakePeer()
+    stranger.bridge_port = peer.bridge_port = emulator.port
+    stranger.send(b"CUEL\x01\x01")
+    peer.send(encode(ControlMessage(ControlAction.START), 0, 0, nonce=99))
+    peer.receive(MessageType.STATUS)
+    for _ in range(3):
+        peer.send(b"CUEL\x01\x01")
     _, fault = peer.receive(MessageType.FAULT)
+    time.sleep(0.1)
+    later = []
+    while (datagram := peer.socket.receive()) is not None:
+        message = datagram.decode()[1]
+        later.append(message.code if isinstance(message, FaultMessage) else None)
     summary = emulator.stop()
+    assert stranger.socket.receive() is None  # a stranger gets no answer (no amplification)
     peer.close()
-    assert fault.code == FaultCode.BAD_DATAGRAM and "shorter than the 20-byte header" in fault.text
-    assert summary.bad_datagrams == {"short": 1}
+    stranger.close()
+    assert fault.code == FaultCode.BAD_DATAGRAM and "shorter than the 28-byte header" in fault.text
+    assert FaultCode.BAD_DATAGRAM not in later  # the same reason within a second: counted only
+    assert summary.bad_datagrams == {"short": 4}
+
+
+def test_only_the_client_that_started_the_drive_is_obeyed():
+    emulator = Emulator(EmulatorConfig(), DIM, MOTION).start_background()
+    client, stranger = FakePeer(), FakePeer()
+    client.bridge_port = stranger.bridge_port = emulator.port
+    client.send(encode(ControlMessage(ControlAction.START), 0, 1, nonce=7))
+    client.receive(MessageType.STATUS)
+    stranger.send(encode(ControlMessage(ControlAction.STOP), 0, 2, nonce=7))  # right nonce
+    client.send(encode(ControlMessage(ControlAction.STOP), 1, 3, nonce=8))  # wrong nonce
+    stranger.send(encode(ControlMessage(ControlAction.START), 1, 4, nonce=9))
+    _, busy = stranger.receive(MessageType.FAULT)
+    time.sleep(0.1)
+    assert emulator.summary().runs == 1
+    client.send(encode(ControlMessage(ControlAction.STOP), 2, 5, nonce=7))
+    _, stopped = client.receive(MessageType.STATUS)
+    while stopped.ack_type != MessageType.CONTROL:
+        _, stopped = client.receive(MessageType.STATUS)
+    summary = emulator.stop()
+    client.close()
+    stranger.close()
+    assert busy.code == FaultCode.BUSY and "started from port" in busy.text
+    assert stopped.drive == DriveState.IDLE and summary.samples_sent > 5  # it drove on
+    assert summary.bad_datagrams == {"not_peer": 2, "wrong_nonce": 1}
 
 
 def test_a_driver_variant_named_by_start_is_played_exactly():

@@ -49,7 +49,7 @@ def _bits(values):
 def test_command_round_trip_is_bit_exact():
     values = _floats(27)
     command = SimCommand(-0.0, values[:9], values[9:18], values[18:])
-    header, message = decode(encode(CommandMessage(command, vehicle_seq=41), 7, -123))
+    header, message = decode(encode(CommandMessage(command, vehicle_seq=41), 7, -123, nonce=0))
     assert (header.type, header.seq, header.sent_ns) == (MessageType.COMMAND, 7, -123)
     assert message.vehicle_seq == 41
     assert _bits([message.command.t]) == _bits([-0.0])
@@ -61,8 +61,9 @@ def test_vehicle_state_round_trip_is_bit_exact_and_nan_means_no_knob():
     v = _floats(12)
     sample = VehicleSample(v[0], v[1:4], v[4:7], v[7:10], v[10], v[11], 1e-310, section=-3)
     for knob in (0.123456789, math.nan):
-        header, message = decode(encode(VehicleStateMessage(sample, knob), NO_SEQ - 1, 2**62))
-        assert (header.seq, header.sent_ns) == (NO_SEQ - 1, 2**62)
+        datagram = encode(VehicleStateMessage(sample, knob), NO_SEQ - 1, 2**62, nonce=2**64 - 1)
+        header, message = decode(datagram)
+        assert (header.seq, header.sent_ns, header.nonce) == (NO_SEQ - 1, 2**62, 2**64 - 1)
         got = message.sample
         fields = [got.t, *got.f, *got.omega, *got.p, got.heading, got.speed, got.s]
         assert _bits(fields) == _bits([*v, 1e-310])
@@ -86,7 +87,7 @@ def test_status_fault_and_control_round_trip():
         t=1 / 3,
         pose=pose,
     )
-    assert decode(encode(status, 1, 2))[1] == status
+    assert decode(encode(status, 1, 2, nonce=0))[1] == status
     fault = FaultMessage(
         code=FaultCode.LIMIT,
         ref_type=MessageType.COMMAND,
@@ -99,45 +100,46 @@ def test_status_fault_and_control_round_trip():
         usage=1.0000000005,
         text="Grenzwert überschritten: ±2 m/s",
     )
-    assert decode(encode(fault, 0, 0))[1] == fault
+    assert decode(encode(fault, 0, 0, nonce=0))[1] == fault
     no_level = FaultMessage(FaultCode.ESTOP, 0, NO_SEQ, 0.0, text="e-stop")
-    decoded = decode(encode(no_level, 0, 0))[1]
+    decoded = decode(encode(no_level, 0, 0, nonce=0))[1]
     assert decoded.level == "" and math.isnan(decoded.value) and decoded.text == "e-stop"
     for control in (
         ControlMessage(ControlAction.START, lockstep=True, scenario="thesis-urban@3"),
         ControlMessage(ControlAction.STOP),
         ControlMessage(ControlAction.RESET),
     ):
-        assert decode(encode(control, 5, 6))[1] == control
+        assert decode(encode(control, 5, 6, nonce=0))[1] == control
 
 
 def test_long_texts_are_refused_or_visibly_truncated():
     with pytest.raises(ProtocolError, match="scenario: at most 64 bytes"):
-        encode(ControlMessage(ControlAction.START, scenario="x" * 65), 0, 0)
+        encode(ControlMessage(ControlAction.START, scenario="x" * 65), 0, 0, nonce=0)
     with pytest.raises(ProtocolError, match="subject: at most 32 bytes"):
-        encode(FaultMessage(FaultCode.LIMIT, 0, 0, 0.0, subject="s" * 33), 0, 0)
+        encode(FaultMessage(FaultCode.LIMIT, 0, 0, 0.0, subject="s" * 33), 0, 0, nonce=0)
     long_text = "ä" * 100  # 200 bytes of UTF-8
-    text = decode(encode(FaultMessage(FaultCode.LIMIT, 0, 0, 0.0, text=long_text), 0, 0))[1].text
+    fault = FaultMessage(FaultCode.LIMIT, 0, 0, 0.0, text=long_text)
+    text = decode(encode(fault, 0, 0, nonce=0))[1].text
     assert text.endswith("…") and text[:-1] == "ä" * len(text[:-1]) and len(text.encode()) <= 128
     with pytest.raises(ProtocolError, match="seq: expected 0 <= seq"):
-        encode(ControlMessage(ControlAction.STOP), NO_SEQ, 0)
+        encode(ControlMessage(ControlAction.STOP), NO_SEQ, 0, nonce=0)
 
 
 def _good():
-    return encode(ControlMessage(ControlAction.STOP), 3, 4)
+    return encode(ControlMessage(ControlAction.STOP), 3, 4, nonce=0)
 
 
 @pytest.mark.parametrize(
     ("datagram", "reason", "match"),
     [
-        (b"CUEL\x01", "short", "5 bytes is shorter than the 20-byte header"),
+        (b"CUEL\x01", "short", "5 bytes is shorter than the 28-byte header"),
         (b"XUEL" + _good()[4:], "magic", r"expected b'CUEL', got b'XUEL'"),
-        (_good()[:4] + b"\x01" + _good()[5:], "version", "version: expected 2, got 1"),
+        (_good()[:4] + b"\x02" + _good()[5:], "version", "version: expected 3, got 2"),
         (_good()[:5] + b"\x09" + _good()[6:], "type", "type: expected 1-7, got 9"),
         (_good()[:-1], "length", "CONTROL: expected a 68-byte payload, header says 68 and the"),
         (_good() + b"\0", "length", "carries 69"),
-        (_good()[:20] + b"\x07" + _good()[21:], "field", "CONTROL action: expected one of"),
-        (_good()[:24] + b"\xff\xfe" + _good()[26:], "field", "CONTROL scenario: not UTF-8"),
+        (_good()[:28] + b"\x07" + _good()[29:], "field", "CONTROL action: expected one of"),
+        (_good()[:32] + b"\xff\xfe" + _good()[34:], "field", "CONTROL scenario: not UTF-8"),
     ],
 )
 def test_malformed_datagrams_raise_protocol_errors_naming_the_check(datagram, reason, match):
@@ -227,43 +229,68 @@ def test_received_samples_carry_exact_values_and_host_receive_times(peer):
     bridge.close()
 
 
-def test_bad_datagrams_are_counted_reported_and_do_not_stop_the_link(peer):
+def test_datagrams_not_of_the_drive_are_counted_summarised_and_never_obeyed(peer):
     motion = short_drive(5)
     bridge = _started(peer, lockstep=True)
-    good = encode(VehicleStateMessage(motion.sample(0)), 0, 0)
+    good = encode(VehicleStateMessage(motion.sample(0)), 0, 0, nonce=peer.nonce)
     peer.send(b"\x00" * 7)
     peer.send(b"ZZZZ" + good[4:])
     peer.send(good[:4] + b"\x07" + good[5:])
     peer.send(good[:-8])
-    peer.send(encode(CommandMessage(quiet_command(0.0, 0)), 0, 0))  # wrong direction
+    peer.send(encode(CommandMessage(quiet_command(0.0, 0)), 0, 0, nonce=peer.nonce))
+    peer.send(encode(VehicleStateMessage(motion.sample(0)), 0, 0, nonce=peer.nonce ^ 1))
+    finished = StatusMessage(0, True, NO_SEQ, 0, SimulatorState.FOLLOWING, DriveState.FINISHED,
+                             True, 0, 0, 0, 0.0, (0.0,) * 9)
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as foreign:
         foreign.bind(("127.0.0.2", 0))  # loopback net, but not 127.0.0.1
         foreign.sendto(good, ("127.0.0.1", bridge.local_port))
+    with LoopbackSocket() as spoofer:  # another local port, even with the right nonce
+        spoofer.send(good, bridge.local_port)
+        spoofer.send(encode(finished, 5, 0, nonce=peer.nonce), bridge.local_port)
     peer.send_vehicle(0, motion)
     assert bridge.receive_vehicle().seq == 0
-    with LoopbackSocket() as second:  # a second vehicle stream must not mix into the run
-        second.send(encode(VehicleStateMessage(motion.sample(1)), 1, 0), bridge.local_port)
-        time.sleep(0.05)
-        bridge.poll()
+    time.sleep(0.05)
+    bridge.poll()
+    assert not bridge.drive_finished  # the spoofed STATUS FINISHED was not obeyed
     stats = bridge.statistics()
     assert stats.bad_datagrams == {
-        "short": 1, "magic": 1, "version": 1, "length": 1, "direction": 1, "foreign": 1,
-        "other_sender": 1,
+        "short": 1, "magic": 1, "version": 1, "length": 1, "direction": 1, "wrong_nonce": 1,
+        "foreign": 1, "foreign_port": 2,
     }  # fmt: skip
     assert stats.vehicle.received == 1
-    bad = [e for e in bridge.drain_events() if e.kind == "datagram_bad"]
-    assert [e.detail["reason"] for e in bad] == [
-        "short", "magic", "version", "length", "direction", "foreign", "other_sender"
-    ]  # fmt: skip
-    assert "expected b'CUEL'" in bad[1].detail["error"]
+    summaries = [e for e in bridge.drain_events() if e.kind == "datagrams_refused"]
+    assert len(summaries) == 1 and summaries[0].detail["total"] == 9  # one event, all counts
+    bridge.close()
+
+
+def test_a_flood_of_bad_datagrams_is_one_summary_per_second(peer):
+    bridge = _started(peer, lockstep=True)
+    with LoopbackSocket() as spoofer:
+        for _ in range(2000):
+            spoofer.send(b"junk", bridge.local_port)
+        time.sleep(0.05)
+        bridge.poll()
+        for _ in range(500):
+            spoofer.send(b"junk", bridge.local_port)
+        time.sleep(0.05)
+        bridge.poll()  # within the same second: counted, no second event yet
+    events = [e for e in bridge.drain_events() if e.kind == "datagrams_refused"]
+    assert len(events) == 1 and events[0].detail == {"total": 2000, "foreign_port": 2000}
+    statistics = bridge.stop()  # the rest is summarised when the run ends
+    assert statistics.bad_datagrams == {"foreign_port": 2500}
+    rest = [e for e in bridge.drain_events() if e.kind == "datagrams_refused"]
+    assert [e.detail["total"] for e in rest] == [500]
     bridge.close()
 
 
 def test_vehicle_states_outside_a_run_are_counted_stale(peer):
     motion = short_drive(5)
-    bridge = Bridge(BridgeConfig(simulator_port=peer.port)).open()
-    peer.bridge_port = bridge.local_port
-    peer.send_vehicle(0, motion)
+    bridge = _started(peer, lockstep=True)
+    finish = peer.answer_start_in_background()  # acknowledges the STOP below
+    bridge.stop()
+    finish.join()
+    bridge.drain_events()
+    peer.send_vehicle(0, motion)  # the drive's nonce, but after its end
     time.sleep(0.05)
     bridge.poll()
     assert bridge.statistics().stale == 1
@@ -331,13 +358,15 @@ def test_payload_sizes_are_as_documented():
         (ControlMessage(ControlAction.STOP), 68),
     ]
     for message, size in messages:
-        assert len(encode(message, 0, 0)) == HEADER.size + size, type(message).__name__
+        assert len(encode(message, 0, 0, nonce=0)) == HEADER.size + size, type(message).__name__
 
 
 def test_header_layout_is_little_endian_as_documented():
-    datagram = encode(ControlMessage(ControlAction.RESET), 0x01020304, 0x05060708090A0B0C)
-    assert datagram[:4] == MAGIC and HEADER.size == 20
-    assert datagram[4:8] == bytes([2, MessageType.CONTROL, 68, 0])
+    datagram = encode(ControlMessage(ControlAction.RESET), 0x01020304, 0x05060708090A0B0C,
+                      nonce=0x1112131415161718)
+    assert datagram[:4] == MAGIC and HEADER.size == 28
+    assert datagram[4:8] == bytes([3, MessageType.CONTROL, 68, 0])
     assert datagram[8:12] == bytes([4, 3, 2, 1])
     assert datagram[12:20] == bytes([12, 11, 10, 9, 8, 7, 6, 5])
-    assert len(datagram) == 20 + 68
+    assert datagram[20:28] == bytes([0x18, 0x17, 0x16, 0x15, 0x14, 0x13, 0x12, 0x11])
+    assert len(datagram) == 28 + 68

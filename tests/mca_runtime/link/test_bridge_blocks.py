@@ -48,32 +48,33 @@ def test_block_records_are_the_per_sample_payloads_bit_for_bit():
     knob = np.linspace(-1.5, 2.5, 7)
     knob[3] = math.nan
     records = vehicle_records(MOTION, 10, 17, knob)
-    datagram = encode(VehicleBlockMessage(records), 10, 123)
+    datagram = encode(VehicleBlockMessage(records), 10, 123, nonce=0)
     header, message = decode(datagram)
     assert (header.type, header.seq, header.sent_ns) == (MessageType.VEHICLE_BLOCK, 10, 123)
     assert message.records.tobytes() == records.tobytes()
     for i in range(7):  # record i is exactly the VEHICLE_STATE payload of sample 10 + i
-        single = encode(VehicleStateMessage(MOTION.sample(10 + i), float(knob[i])), 0, 0)
+        single = encode(VehicleStateMessage(MOTION.sample(10 + i), float(knob[i])), 0, 0, nonce=0)
         assert datagram[HEADER.size + 4 + 116 * i: HEADER.size + 4 + 116 * (i + 1)] == (
             single[HEADER.size:])
     t, pos, vel, acc = _commands(5, 3)
-    datagram = encode(CommandBlockMessage(command_records(t, pos, vel, acc, 40)), 7, 0)
+    datagram = encode(CommandBlockMessage(command_records(t, pos, vel, acc, 40)), 7, 0, nonce=0)
     _, message = decode(datagram)
     np.testing.assert_array_equal(message.records["vehicle_seq"], [40, 41, 42])
     for i in range(3):
-        single = encode(CommandMessage(SimCommand(t[i], pos[i], vel[i], acc[i]), 40 + i), 0, 0)
+        command = CommandMessage(SimCommand(t[i], pos[i], vel[i], acc[i]), 40 + i)
+        single = encode(command, 0, 0, nonce=0)
         assert datagram[HEADER.size + 4 + 228 * i: HEADER.size + 4 + 228 * (i + 1)] == (
             single[HEADER.size:])
 
 
 def _block(n: int = 3) -> bytes:
-    return encode(VehicleBlockMessage(vehicle_records(MOTION, 0, n)), 0, 0)
+    return encode(VehicleBlockMessage(vehicle_records(MOTION, 0, n)), 0, 0, nonce=0)
 
 
 @pytest.mark.parametrize(
     ("datagram", "reason", "match"),
     [
-        (_block()[:20] + b"\0\0" + _block()[22:], "length", r"n = 1-256 samples \(n = 0\)"),
+        (_block()[:28] + b"\0\0" + _block()[30:], "length", r"n = 1-256 samples \(n = 0\)"),
         (_block()[:-1], "length", "header says 352 and the datagram carries 351"),
         (_block()[:6] + (4 + 116 * 2).to_bytes(2, "little") + _block()[8:], "length",
          "header says 236 and the datagram carries 352"),
@@ -87,14 +88,14 @@ def test_malformed_blocks_raise_protocol_errors_naming_the_check(datagram, reaso
 
 def test_blocks_outside_1_to_256_samples_or_with_gaps_in_the_answers_are_refused():
     with pytest.raises(ProtocolError, match="expected 1-256 samples, got 257"):
-        encode(VehicleBlockMessage(vehicle_records(short_drive(300), 0, 257)), 0, 0)
+        encode(VehicleBlockMessage(vehicle_records(short_drive(300), 0, 257)), 0, 0, nonce=0)
     t, pos, vel, acc = _commands(0, 3)
     records = command_records(t, pos, vel, acc, 0)
     records["vehicle_seq"] = [0, 1, 3]
     with pytest.raises(ProtocolError, match="vehicle_seq: expected consecutive sample numbers"):
-        decode(encode(CommandBlockMessage(records), 0, 0))
+        decode(encode(CommandBlockMessage(records), 0, 0, nonce=0))
     with pytest.raises(ProtocolError, match="CONTROL block: expected 1-256 samples, got 0"):
-        encode(ControlMessage(ControlAction.START, True, "", 0), 0, 0)
+        encode(ControlMessage(ControlAction.START, True, "", 0), 0, 0, nonce=0)
 
 
 @pytest.fixture
@@ -166,7 +167,7 @@ def test_a_real_time_emulator_refuses_a_start_asking_for_blocks():
     emulator = Emulator(EmulatorConfig(), DIM, MOTION).start_background()
     peer = FakePeer()
     peer.bridge_port = emulator.port
-    peer.send(encode(ControlMessage(ControlAction.START, False, "", 8), 0, 0))
+    peer.send(encode(ControlMessage(ControlAction.START, False, "", 8), 0, 0, nonce=0))
     _, fault = peer.receive(MessageType.FAULT)
     _, status = peer.receive(MessageType.STATUS)
     assert fault.code == FaultCode.MODE_MISMATCH and "lockstep only" in fault.text
@@ -239,7 +240,7 @@ def test_lost_duplicated_and_late_blocks_are_counted_per_sample(peer):
     answer.join()
     for first in (0, 20, 10, 20, 40):
         block = VehicleBlockMessage(vehicle_records(MOTION, first, first + 10))
-        peer.send(encode(block, first, time.monotonic_ns()))
+        peer.send(encode(block, first, time.monotonic_ns(), nonce=peer.nonce))
     peer.send_status(DriveState.FINISHED, last_vehicle_seq=59)  # 50-59 never arrive
     delivered = []
     while (block := bridge.receive_block()) is not None:
@@ -278,5 +279,5 @@ def test_an_unanswered_block_times_out_on_both_ends():
 
 def test_max_block_fits_one_udp_datagram():
     t, pos, vel, acc = (np.zeros(MAX_BLOCK), *(np.zeros((MAX_BLOCK, 9)),) * 3)
-    datagram = encode(CommandBlockMessage(command_records(t, pos, vel, acc, 0)), 0, 0)
+    datagram = encode(CommandBlockMessage(command_records(t, pos, vel, acc, 0)), 0, 0, nonce=0)
     assert len(datagram) == HEADER.size + 4 + 228 * MAX_BLOCK < 65507
