@@ -59,6 +59,7 @@ __all__ = [
     "TickRecord",
     "as_deadline_mca",
     "run",
+    "run_driven",
 ]
 
 
@@ -374,7 +375,7 @@ def _run_fast(planner, source, sink, config, ticks, report, clock) -> None:
 
 def _run_realtime(planner, source, sink, config, ticks, report, clock, executor) -> None:
     origin = clock()
-    busy: Future | None = None  # a late job still running in the worker
+    stepper = _DeadlineStepper(planner, executor, config, clock)
     for tick in ticks:
         due = origin + tick * config.period
         wait = due - clock()
@@ -384,36 +385,124 @@ def _run_realtime(planner, source, sink, config, ticks, report, clock, executor)
         sample = source()
         if sample is None:
             return
-        deadline = due + config.deadline
-        step: McaStep | None = None
-        step_ms: float | None = None
-        if busy is not None and busy.done():
-            busy.result()  # a late result is discarded, but its exceptions are not
-            busy = None
-        reason = "worker busy with a late step"
-        if busy is None:
-            job = planner.prepare(sample)
-            future = executor.submit(job)
-            try:
-                result = future.result(timeout=max(deadline - clock(), 0.0))
-            except TimeoutError:
-                busy, reason = future, "step not done by the deadline"
-            else:
-                step = planner.commit(result, sample)
-                step_ms = 1e3 * (clock() - started)
-        missed = step is None
-        if step is None:
-            fallback = planner.fallback(sample)
-            event = McaEvent(sample.t, "deadline_miss", {
-                "tick": tick, "reason": reason, "deadline_ms": 1e3 * config.deadline,
-            })
-            step = replace(fallback, events=(*fallback.events, event))
+        step, step_ms = stepper.step(sample, tick, started, due + config.deadline)
         sent = clock()
         record = TickRecord(
             tick, _timed_step(step, step_ms), started - origin, sent - origin, step_ms,
-            missed=missed, over_deadline=missed or (sent - due) > config.deadline,
+            missed=step_ms is None, over_deadline=step_ms is None or (sent - due) > config.deadline,
         )
         report.records.append(record)
         if sink is not None:
             sink(record)
         _collect_young(tick)
+
+
+class _DeadlineStepper:
+    """One MCA step that must be ready by a deadline, else the fallback (both loops use it).
+
+    The job runs in the worker thread while the calling thread waits until the deadline; a
+    job still running from an earlier cycle makes this cycle fall back at once (its result is
+    discarded when it arrives, its exception is not).
+    """
+
+    def __init__(self, planner: DeadlineMca, executor: ThreadPoolExecutor, config: RunnerConfig,
+                 clock: Callable[[], float]) -> None:
+        self.planner, self.executor, self.config, self.clock = planner, executor, config, clock
+        self.busy: Future | None = None  # a late job still running in the worker
+
+    def step(self, sample: VehicleSample, tick: int, started: float, deadline: float,
+             late: str | None = None) -> tuple[McaStep, float | None]:
+        """Return the step to send and its time [ms] (None: the fallback was sent).
+
+        ``late`` names why the sample cannot be stepped at all (it arrived past its
+        deadline): the fallback is sent with that reason.
+        """
+        if self.busy is not None and self.busy.done():
+            self.busy.result()  # a late result is discarded, but its exceptions are not
+            self.busy = None
+        reason = late or "worker busy with a late step"
+        if late is None and self.busy is None:
+            job = self.planner.prepare(sample)
+            future = self.executor.submit(job)
+            try:
+                result = future.result(timeout=max(deadline - self.clock(), 0.0))
+            except TimeoutError:
+                self.busy, reason = future, "step not done by the deadline"
+            else:
+                return self.planner.commit(result, sample), 1e3 * (self.clock() - started)
+        fallback = self.planner.fallback(sample)
+        event = McaEvent(sample.t, "deadline_miss", {
+            "tick": tick, "reason": reason, "deadline_ms": 1e3 * self.config.deadline,
+        })
+        return replace(fallback, events=(*fallback.events, event)), None
+
+
+def run_driven(
+    mca: StreamingMca | DeadlineMca,
+    arrivals: Callable[[], tuple[VehicleSample, float] | None],
+    sink: Callable[[TickRecord], None] | None = None,
+    config: RunnerConfig | None = None,
+    clock: Callable[[], float] = time.monotonic,
+) -> RunnerReport:
+    """Run the MCA in real time, one step per vehicle state, as the simulator's clock drives it.
+
+    The driving simulation is the clock: every vehicle state it sends is answered once, in
+    order, and its command is due ``config.deadline`` after the state *arrived* (host receive
+    time). A step not done by then is answered with the fallback, as in :func:`run`. A state
+    that arrives when its deadline has already passed (the process was held up, states
+    queued) is answered with the fallback at once, without a step, so the loop catches up
+    instead of falling further behind; each such cycle is a ``deadline_miss`` event with its
+    reason. Nothing is skipped or repeated: the recording gets every state the simulator
+    sent, each with the command that answered it (unlike :func:`run`'s own clock, which
+    drifts against the simulator's and then skips or repeats states).
+
+    Parameters
+    ----------
+    mca : StreamingMca or DeadlineMca
+        Reset before the first state.
+    arrivals : callable
+        Blocks until the next vehicle state and returns ``(sample, arrived)`` — ``arrived``
+        on ``clock``'s time base [s] — or ``None`` when the drive has ended.
+    sink : callable, optional
+        Receives every :class:`TickRecord` as soon as its command is ready.
+    config : RunnerConfig, optional
+        ``period`` is not used (the simulator paces); ``realtime`` must be True.
+    clock : callable
+        Monotonic clock [s], the time base of ``arrived`` (``time.monotonic``).
+    """
+    config = config or RunnerConfig()
+    if not config.realtime:
+        raise McaConfigError("runner: run_driven is the real-time loop; use run() with "
+                             "realtime=False for synchronous runs")
+    planner = as_deadline_mca(mca, config.period)
+    planner.reset()
+    report = RunnerReport()
+    origin = clock()
+    executor = ThreadPoolExecutor(max_workers=1, thread_name_prefix="mca-job")
+    try:
+        with realtime_scheduling(config.priority), paused_gc(), switch_interval(
+            config.switch_interval
+        ), cpu_wakeup_latency(config.cpu_latency_us):
+            stepper = _DeadlineStepper(planner, executor, config, clock)
+            for tick in _count():
+                arrival = arrivals()
+                if arrival is None:
+                    break
+                sample, arrived = arrival
+                started, deadline = clock(), arrival[1] + config.deadline
+                late = None
+                if started >= deadline:
+                    late = f"arrived {1e3 * (started - arrived):.1f} ms before it was read"
+                step, step_ms = stepper.step(sample, tick, started, deadline, late)
+                sent = clock()
+                record = TickRecord(
+                    tick, _timed_step(step, step_ms), started - origin, sent - origin, step_ms,
+                    missed=step_ms is None, over_deadline=step_ms is None or sent > deadline,
+                )
+                report.records.append(record)
+                if sink is not None:
+                    sink(record)
+                _collect_young(tick)
+    finally:
+        executor.shutdown(wait=True)
+    return report

@@ -11,7 +11,13 @@ from mca_runtime.mca import McaStep, run_streaming
 from mca_runtime.motion import SimCommand, SimMotion
 from mca_runtime.mpc.config import mpc_config
 from mca_runtime.mpc.mca import ConstantPrediction, MpcMca
-from mca_runtime.realtime.runner import ManoeuvreSource, QueueSource, RunnerConfig, run
+from mca_runtime.realtime.runner import (
+    ManoeuvreSource,
+    QueueSource,
+    RunnerConfig,
+    run,
+    run_driven,
+)
 from mca_runtime.simulator.definition import load_simulator
 from tests.mca_runtime.mpc.test_mca import _assert_continuous
 from tests.mca_runtime.mpc_drives import SMALL, pulse_drive
@@ -179,3 +185,65 @@ def test_a_realtime_run_holds_the_cpu_latency_request_only_while_it_runs(tmp_pat
     run(_SlowPlainMca(), ManoeuvreSource(pulse_drive(3)),
         lambda record: held.append(holders(device)), RunnerConfig())
     assert held == [0, 0, 0] and device.read_bytes() == b""
+
+
+def _arrivals(vehicle, arrived):
+    """The drive's samples one by one, each with its arrival time ``arrived(k)`` [s]."""
+    samples = iter(range(vehicle.n))
+
+    def next_arrival():
+        k = next(samples, None)
+        return None if k is None else (vehicle.sample(k), arrived(k))
+
+    return next_arrival
+
+
+def test_driven_loop_answers_every_state_once_in_order_like_run_streaming():
+    vehicle = pulse_drive(80)
+    batch = run_streaming(_mpc(), vehicle)
+    report = run_driven(_mpc(), _arrivals(vehicle, lambda k: time.monotonic()),
+                        config=RunnerConfig(deadline=0.0095))
+    assert len(report.records) == vehicle.n and report.misses == 0  # arrived now: in time
+    np.testing.assert_array_equal(_commands(report.steps),
+                                  np.hstack((batch.motion.pos, batch.motion.vel,
+                                             batch.motion.acc)))
+    assert [s.command.t for s in report.steps] == list(vehicle.t)
+
+
+def test_states_that_arrived_past_their_deadline_get_the_fallback_without_a_step():
+    vehicle = pulse_drive(60)
+    stale = set(range(20, 25))  # a backlog: these arrived 50 ms before they were read
+
+    def arrived(k):
+        return time.monotonic() - (0.05 if k in stale else 0.0)
+
+    report = run_driven(_mpc(), _arrivals(vehicle, arrived), config=RunnerConfig())
+    missed = [r.tick for r in report.records if r.missed]
+    assert missed == sorted(stale) and len(report.records) == vehicle.n
+    reasons = [e.detail["reason"] for e in report.events if e.kind == "deadline_miss"]
+    assert len(reasons) == 5 and all(r.startswith("arrived 50.") for r in reasons)
+    assert [s.command.t for s in report.steps] == list(vehicle.t)  # none skipped or repeated
+    _assert_continuous(SimMotion.from_commands([s.command for s in report.steps]))
+
+
+def test_a_slow_step_in_the_driven_loop_falls_back_until_the_worker_is_free():
+    vehicle = pulse_drive(60)
+    mca = SlowMpc(DEFINITION, mpc_config("mpc", SMALL), ConstantPrediction())
+
+    def arrived(k):  # the simulator's 10 ms clock; the slow job is released 4 states later
+        if mca.slow_tick is not None and k == mca.slow_tick + 4:
+            mca.release.set()
+        time.sleep(0.01)
+        return time.monotonic()
+
+    report = run_driven(mca, _arrivals(vehicle, arrived), config=RunnerConfig())
+    reasons = [e.detail["reason"] for e in report.events if e.kind == "deadline_miss"]
+    assert reasons[0] == "step not done by the deadline"
+    assert set(reasons[1:]) <= {"worker busy with a late step"} and len(reasons) >= 2
+    assert len(report.records) == vehicle.n
+    _assert_continuous(SimMotion.from_commands([s.command for s in report.steps]))
+
+
+def test_the_driven_loop_is_real_time_only():
+    with pytest.raises(McaConfigError, match="run_driven is the real-time loop"):
+        run_driven(_mpc(), lambda: None, config=RunnerConfig(realtime=False))
