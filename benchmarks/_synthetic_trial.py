@@ -13,7 +13,8 @@ from typing import Any
 import numpy as np
 
 from mca_runtime.motion import SimCommand, VehicleSample
-from ratings.inputs.knob import Knob, SyntheticKnobSource
+from ratings.inputs.knob.sampler import Knob
+from ratings.inputs.knob.synthetic import SyntheticKnobSource
 from ratings.inputs.leader_ratings import PosthocRating, SectionRating
 from ratings.recording.messages import (
     actuators_message,

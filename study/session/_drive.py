@@ -18,7 +18,7 @@ import numpy as np
 from mca_runtime.link.config import ReceivedBlock, ReceivedVehicle
 from mca_runtime.link.protocol import SimulatorState
 from mca_runtime.mca import McaEvent
-from ratings.inputs.knob import Knob, UdpKnobSource
+from ratings.inputs.knob.sampler import Knob
 from ratings.inputs.leader_ratings import PosthocRating, SectionRating
 from ratings.recording.messages import (
     actuators_columns,
@@ -106,9 +106,9 @@ class Drive:
         # an abort (or the rest of its block) are not part of the drive.
         for e in self.ctx.bridge.drain_events():
             self.events.append((min(e.t, self.t), e.kind, dict(e.detail)))
-        if isinstance(self.ctx.knob_source, UdpKnobSource):
-            for gap in self.ctx.knob_source.take_gaps():
-                self.events.append((gap.t, "knob_datagram_gap", gap.event_detail()))
+        take_events = getattr(self.ctx.knob_source, "take_events", None)
+        if take_events is not None:  # what happened to the knob's input (gaps, refusals ...)
+            self.events.extend(take_events())
         self.events.sort(key=lambda e: e[0])
         for t, kind, detail in self.events:
             self.rec.write(EVENTS, event_message(max(t, 0.0), kind, detail))

@@ -14,7 +14,7 @@ from mca_runtime.link.bridge import Bridge
 from mca_runtime.mca import StreamingMca
 from mca_runtime.motion import VehicleMotion
 from mca_runtime.simulator.definition import SimulatorDefinition
-from ratings.inputs.knob import KnobSource
+from ratings.inputs.knob.sampler import KnobSource
 from study.console.terminal import Console
 from study.session.motions import PreparedMotion
 from study.store.folder import Study

@@ -42,7 +42,8 @@ from mca_runtime.mca import StreamingMca, make_mca
 from mca_runtime.motion import VehicleMotion
 from mca_runtime.process_tuning import request_refusal
 from mca_runtime.simulator.definition import SimulatorDefinition, load_simulator
-from ratings.inputs.knob import SyntheticKnobSource, UdpKnobSource
+from ratings.inputs.knob.synthetic import SyntheticKnobSource
+from ratings.inputs.knob.udp import UdpKnobSource
 from ratings.recording.reader import read_recording
 from ratings.recording.topics import CONTINUOUS
 from study.console.terminal import Console, ConsoleInput, TerminalInput

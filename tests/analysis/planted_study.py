@@ -34,7 +34,7 @@ from pathlib import Path
 import numpy as np
 from scipy import signal
 
-from ratings.inputs.knob import KnobSample
+from ratings.inputs.knob.sampler import KnobSample
 from ratings.inputs.leader_ratings import PosthocRating, SectionRating
 from ratings.recording.messages import (
     actuators_message,

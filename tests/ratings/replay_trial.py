@@ -17,7 +17,8 @@ from mca_runtime.simulator.actuators import actuator_states
 from mca_runtime.simulator.definition import SimulatorDefinition, load_simulator
 from mca_runtime.simulator.kinematics import cues
 from mca_runtime.simulator.workspace import check_workspace
-from ratings.inputs.knob import Knob, SyntheticKnobSource
+from ratings.inputs.knob.sampler import Knob
+from ratings.inputs.knob.synthetic import SyntheticKnobSource
 from ratings.inputs.leader_ratings import PosthocRating, SectionRating
 from ratings.recording.messages import (
     actuators_message,

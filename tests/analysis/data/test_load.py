@@ -9,7 +9,7 @@ from analysis.data.load import load_study
 from analysis.data.trial_data import derive
 from analysis.exceptions import IncompleteStudyError, MixedParticipantsError, StudyDataError
 from mca_runtime.motion import CUE_CHANNELS
-from ratings.inputs.knob import KnobSample
+from ratings.inputs.knob.sampler import KnobSample
 from ratings.recording.metadata import TrialMetadata
 from ratings.recording.reader import read_recording
 from ratings.recording.recorder import Recorder

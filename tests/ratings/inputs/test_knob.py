@@ -1,19 +1,23 @@
 import math
 import socket
+import threading
 import time
 
 import numpy as np
 import pytest
 
 from ratings.exceptions import CalibrationError, RatingInputError
-from ratings.inputs.knob import (
-    DATAGRAM,
-    KeyboardKnobSource,
-    Knob,
-    SyntheticKnobSource,
+from ratings.inputs.knob.keyboard import KeyboardKnobSource
+from ratings.inputs.knob.sampler import Knob
+from ratings.inputs.knob.synthetic import SyntheticKnobSource
+from ratings.inputs.knob.udp import (
+    MAX_STEP,
+    SAMPLE,
+    UdpKnobDevice,
     UdpKnobSource,
-    decode_knob_datagram,
-    encode_knob_datagram,
+    decode_sample,
+    encode_hello,
+    encode_sample,
 )
 from ratings.scale import KnobCalibration
 
@@ -105,14 +109,16 @@ def test_a_block_off_the_grid_or_not_after_the_last_sample_is_refused():
         Knob(SyntheticKnobSource(lambda t: 1.0), KnobCalibration(0, 1)).sample_block([0.0])
 
 
-def test_keyboard_source_steps_between_end_stops():
-    keys = KeyboardKnobSource(steps=20, start=10)
-    knob = Knob(keys, keys.calibration)
+def test_keyboard_source_steps_between_end_stops_in_the_protocols_units():
+    calibration = KnobCalibration(0.0, 1023.0)
+    keys = KeyboardKnobSource(calibration, steps=20, start=10)
+    knob = Knob(keys, calibration)
     keys.press("up")
-    assert knob.sample(0.0).value == 5.5
-    keys.wheel(-3)
-    keys.press("page_down")
-    assert knob.sample(0.01).value == 2.0
+    sample = knob.sample(0.0)
+    assert sample.value == pytest.approx(5.5, abs=1e-12) and sample.raw == calibration.raw(5.5)
+    for key in ("down", "down", "down", "page_down"):
+        keys.press(key)
+    assert knob.sample(0.01).value == pytest.approx(2.0, abs=1e-12)
     keys.press("end")
     keys.press("up")  # end stop of the device, as the physical knob
     assert knob.sample(0.02).value == 10.0
@@ -122,60 +128,153 @@ def test_keyboard_source_steps_between_end_stops():
         keys.press("left")
 
 
-def test_datagram_format_is_big_endian_uint32_and_float64():
-    data = encode_knob_datagram(2**32 + 5, 1.5)
-    assert DATAGRAM.size == 12 and data == bytes.fromhex("00000005") + bytes.fromhex(
-        "3ff8000000000000"
-    )
-    assert decode_knob_datagram(data) == (5, 1.5)
-    assert decode_knob_datagram(data[:11]) is None
+def test_the_keyboard_position_is_shared_with_a_forked_process():
+    import multiprocessing
+
+    keys = KeyboardKnobSource(KnobCalibration(0.0, 10.0), steps=10)
+    context = multiprocessing.get_context("fork")
+    parent, child = context.Pipe()
+
+    def read_twice(conn):
+        conn.send(keys.read(0.0))
+        conn.recv()  # the parent pressed a key meanwhile
+        conn.send(keys.read(0.01))
+
+    process = context.Process(target=read_twice, args=(child,))
+    process.start()
+    assert parent.recv() == 0.0
+    keys.press("end")
+    parent.send("go")
+    assert parent.recv() == 10.0
+    process.join(10)
 
 
-def _wait_for(source, t, count):
+def test_sample_datagram_layout_is_big_endian_as_documented():
+    data = encode_sample(0x0102030405060708, 2**32 + 5, 1.5)
+    assert SAMPLE.size == 28 and data == (b"CRK2" + bytes([3, 0, 0, 0])
+                                          + bytes.fromhex("0102030405060708")
+                                          + bytes.fromhex("00000005")
+                                          + bytes.fromhex("3ff8000000000000"))
+    assert decode_sample(data) == (0x0102030405060708, 5, 1.5)
+    assert decode_sample(data[:27]) is None and decode_sample(b"XRK2" + data[4:]) is None
+    assert encode_hello() == b"CRK2" + bytes([1, 0, 0, 0])
+
+
+def _wait(source, t, accepted):
+    """Read until ``accepted`` datagrams were taken or refused in all; return the value."""
     deadline = time.monotonic() + 5.0
-    value = None
     while time.monotonic() < deadline:
         value = source.read(t)
-        if source.received + source.duplicates + source.malformed >= count:
+        seen = (source.received + source.duplicates + source.late + sum(source.refused.values()))
+        if seen >= accepted:
             return value
         time.sleep(0.001)
     raise AssertionError("datagrams did not arrive")
 
 
-def test_udp_source_over_loopback_detects_sequence_gaps():
-    with UdpKnobSource() as source, socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sender:
-        assert source.read(0.0) is None  # nothing received yet
-        address = source.address
-        assert address[0] == "127.0.0.1"
-        for seq, raw in [(10, 1000.0), (11, 1100.0), (15, 1500.0)]:
-            sender.sendto(encode_knob_datagram(seq, raw), address)
-        assert _wait_for(source, 0.5, 3) == 1500.0
-        gaps = source.take_gaps()
-        assert [(g.first_missing, g.count, g.t) for g in gaps] == [(12, 3, 0.5)]
-        assert gaps[0].event_detail() == {"first_missing": 12, "count": 3}
-        assert source.lost == 3 and source.take_gaps() == []
-        sender.sendto(encode_knob_datagram(14, 9.0), address)  # late: ignored
-        sender.sendto(encode_knob_datagram(15, 9.0), address)  # duplicate: ignored
-        sender.sendto(b"short", address)  # malformed: ignored
-        assert _wait_for(source, 0.6, 6) == 1500.0
-        assert (source.duplicates, source.malformed) == (2, 1)
-        sender.sendto(encode_knob_datagram(16, math.nan), address)
-        assert math.isnan(_wait_for(source, 0.7, 7))
-        knob = Knob(source, KnobCalibration(0.0, 4000.0))
-        assert knob.sample(0.7).flag == "not_finite"
+@pytest.fixture
+def linked():
+    """A source and a device that completed the handshake (the device still sends nothing)."""
+    source = UdpKnobSource()
+    device = UdpKnobDevice(source.address[1], lambda t: 0.0)
+
+    def answer_hellos():  # the session reads the knob while the device connects
+        deadline = time.monotonic() + 5.0
+        while device.nonce is None and time.monotonic() < deadline:
+            source.read(0.0)
+            time.sleep(0.005)
+
+    answering = threading.Thread(target=answer_hellos)
+    answering.start()
+    device.connect()
+    answering.join()
+    yield source, device
+    device.close()
+    source.close()
 
 
-def test_udp_sequence_wraps_around_and_stale_values_expire():
-    with (
-        UdpKnobSource(stale_after=0.05) as source,
-        socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sender,
-    ):
-        sender.sendto(encode_knob_datagram(2**32 - 1, 1.0), source.address)
-        sender.sendto(encode_knob_datagram(0, 2.0), source.address)
-        assert _wait_for(source, 0.0, 2) == 2.0
-        assert source.lost == 0 and source.duplicates == 0
+def _send(device, seq, raw):
+    device._socket.sendto(encode_sample(device.nonce, seq, raw), ("127.0.0.1", device.port))
+
+
+def test_the_handshake_pins_the_device_and_nothing_else_changes_the_value(linked):
+    source, device = linked
+    assert device.nonce == source.nonce and source.peer == device._socket.getsockname()
+    _send(device, 10, 1000.0)
+    assert _wait(source, 0.0, 1) == 1000.0
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as spoofer:
+        spoofer.sendto(encode_sample(source.nonce, 11, 9.0), source.address)  # another port
+        spoofer.sendto(encode_hello(), source.address)  # the device is not silent: refused
+        device._socket.sendto(encode_sample(source.nonce ^ 1, 11, 9.0), source.address)
+        device._socket.sendto(b"CRK2 short", source.address)
+        assert _wait(source, 0.1, 5) == 1000.0
+    assert dict(source.refused) == {"foreign_port": 1, "hello_busy": 1, "wrong_nonce": 1,
+                                    "malformed": 1}
+    (summary,) = [e for e in source.take_events() if e[1] == "knob_datagrams_refused"]
+    assert summary[2]["total"] == 4
+
+
+def test_gaps_are_events_and_late_or_duplicate_datagrams_are_ignored(linked):
+    source, device = linked
+    for seq, raw in [(10, 1000.0), (11, 1100.0), (15, 1500.0)]:
+        _send(device, seq, raw)
+    assert _wait(source, 0.5, 3) == 1500.0
+    assert source.take_events() == [(0.5, "knob_datagram_gap", {"first_missing": 12,
+                                                                 "count": 3})]
+    _send(device, 14, 9.0)  # late
+    _send(device, 15, 9.0)  # duplicate
+    assert _wait(source, 0.6, 5) == 1500.0
+    assert (source.late, source.duplicates, source.lost) == (1, 1, 3)
+    _send(device, 16, math.nan)
+    assert math.isnan(_wait(source, 0.7, 6))
+    assert Knob(source, KnobCalibration(0.0, 4000.0)).sample(0.7).flag == "not_finite"
+
+
+@pytest.mark.parametrize("jump", [10**6, -(10**6), -15])
+def test_a_jump_or_a_restart_of_the_counter_resynchronises_within_one_datagram(linked, jump):
+    source, device = linked
+    _send(device, 100, 1.0)
+    _send(device, 100 + jump, 2.0)  # e.g. a device that restarted (-100) or a wild number
+    _send(device, 101 + jump, 3.0)
+    value = _wait(source, 1.0, 3)
+    expected_late = jump == -15  # within MAX_STEP behind: a late datagram, not a restart
+    if expected_late:
+        assert value == 1.0 and source.late == 2 and source.resyncs == 0
+    else:
+        assert value == 3.0 and source.resyncs == 1  # the next datagram was accepted at once
+        resync = [e for e in source.take_events() if e[1] == "knob_seq_resync"]
+        assert resync == [(1.0, "knob_seq_resync", {"from": 100, "to": (100 + jump) % 2**32})]
+    assert MAX_STEP < 10**6
+
+
+def test_sequence_wraps_around_and_a_new_drive_starts_without_a_gap(linked):
+    source, device = linked
+    _send(device, 2**32 - 1, 1.0)
+    _send(device, 0, 2.0)
+    assert _wait(source, 0.0, 2) == 2.0
+    assert source.lost == 0 and source.take_events() == []
+    for seq in range(1, 300, 7):  # between two drives: nobody reads, datagrams pile up
+        _send(device, seq, float(seq))
+    time.sleep(0.05)
+    source.begin_drive()
+    assert source.take_events() == [] and source.read(0.0) == 295.0
+    _send(device, 296, 5.0)
+    assert _wait(source, 0.01, 2 + 43 + 1) == 5.0 and source.take_events() == []
+
+
+def test_stale_values_expire():
+    with UdpKnobSource(stale_after=0.05) as source:
+        device = UdpKnobDevice(source.address[1], lambda t: 7.0)
+        source.read(0.0)
+        device._socket.sendto(encode_hello(), source.address)
+        time.sleep(0.02)
+        source.read(0.0)
+        device.nonce = source.nonce
+        device.send(0.0)
+        assert _wait(source, 0.0, 1) == 7.0
         time.sleep(0.1)
         assert source.read(0.1) is None  # the device went silent
+        device.close()
 
 
 def test_udp_source_reports_a_port_in_use():
