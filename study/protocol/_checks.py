@@ -35,7 +35,11 @@ RATING_METHODS = ("CR", "PR", "SPR")
 
 KNOWN_KEYS: dict[str, tuple[str, ...]] = {
     "top": ("study", "seed", "knob", "conditions", "phases", "policy", "exclusion",
-            "section_groups"),
+            "section_groups", "session", "link", "quality"),
+    "session": ("start",),
+    "link": ("vehicle_timeout_ms", "lockstep_timeout_s", "ack_timeout_ms"),
+    "quality": ("max_missing_samples_pct", "max_deadline_misses_pct", "max_supervision_stops",
+                "max_knob_invalid_pct"),
     "study": ("id", "title", "description"),
     "seed": ("policy", "value"),
     "knob": ("raw_min", "raw_max"),
@@ -202,17 +206,23 @@ class Checker:
 
     def number(
         self, container: dict | None, at: tuple, *, minimum: float | None = None,
-        default: object = _MISSING,
+        maximum: float | None = None, default: object = _MISSING,
     ) -> float | None:
-        """Read a finite number ≥ minimum."""
+        """Read a finite number with minimum ≤ number ≤ maximum (either bound optional)."""
         value = self._get(container, at, default)
         if value is _MISSING or value is None:
             return None
         if not _is_number(value) or not math.isfinite(value):
             self.issue(at, "a finite number", value)
             return None
-        if minimum is not None and value < minimum:
-            self.issue(at, f"a number ≥ {minimum}", value)
+        if (minimum is not None and value < minimum) or (maximum is not None and value > maximum):
+            if maximum is None:
+                expected = f"a number ≥ {minimum:g}"
+            elif minimum is None:
+                expected = f"a number ≤ {maximum:g}"
+            else:
+                expected = f"a number from {minimum:g} to {maximum:g}"
+            self.issue(at, expected, value)
             return None
         return float(value)
 

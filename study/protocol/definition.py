@@ -43,9 +43,12 @@ __all__ = [
     "Block",
     "Breaks",
     "Condition",
+    "LinkSettings",
     "Phase",
     "Protocol",
+    "QualityThresholds",
     "SeedPolicy",
+    "SessionSettings",
     "TrainingPhase",
     "TrialPolicy",
     "load_protocol",
@@ -152,6 +155,44 @@ class TrialPolicy:
 
 
 @dataclass(frozen=True)
+class SessionSettings:
+    """How the leader runs a session (``[session]``)."""
+
+    start_countdown_s: float | None = None
+    """How a drive starts: None (``start = "enter"``, the default): the leader starts each drive
+    with Enter; a number: a countdown of that many seconds, which the leader may cut short or
+    stop."""
+
+
+@dataclass(frozen=True)
+class LinkSettings:
+    """Time-outs of the simulator link (``[link]``; docs/bridge-udp.md)."""
+
+    vehicle_timeout_s: float = 0.2
+    """Real time: no vehicle state for this long ends the drive as a technical failure [s].
+    Default 200 ms: the host of this machine stalls both vCPUs for 10-40 ms now and then,
+    and a driving simulation that sent nothing for 0.2 s has failed the drive (20 states)."""
+    lockstep_timeout_s: float = 2.0
+    """Lockstep (fast synthetic sessions): the longest wait for the next vehicle state [s]."""
+    ack_timeout_s: float = 2.0
+    """The wait for the simulator's acknowledgement of START, STOP or RESET [s]."""
+
+
+@dataclass(frozen=True)
+class QualityThresholds:
+    """When a drive's data quality makes the console propose to repeat it (``[quality]``)."""
+
+    max_missing_samples_pct: float = 0.1
+    """Vehicle states the simulator sent that are not in the recording [% of the drive]."""
+    max_deadline_misses_pct: float = 1.0
+    """Closed loop: cycles answered with the MCA's fallback [% of the drive]."""
+    max_supervision_stops: int = 10
+    """Workspace supervision stops (the MCA hit a limit and stopped a DoF)."""
+    max_knob_invalid_pct: float = 1.0
+    """CR trials: knob samples without a valid value (none, not finite, out of range) [%]."""
+
+
+@dataclass(frozen=True)
 class Protocol:
     """A validated study protocol (immutable)."""
 
@@ -170,6 +211,9 @@ class Protocol:
     """The file it was loaded from."""
     sha256: str
     """sha256 of the file's bytes (hex)."""
+    session: SessionSettings = SessionSettings()
+    link: LinkSettings = LinkSettings()
+    quality: QualityThresholds = QualityThresholds()
 
     def condition(self, name: str) -> Condition:
         """Return the condition called ``name``."""
@@ -312,6 +356,7 @@ def _build(
     )
     exclusion = read_exclusion(check, data)
     groups = _section_groups(check, data)
+    session, link, quality = _session(check, data), _link(check, data), _quality(check, data)
 
     check.raise_if_any()
     return Protocol(
@@ -327,7 +372,62 @@ def _build(
         policy=trial_policy,
         source=path,
         sha256=hashlib.sha256(raw).hexdigest(),
+        session=session,
+        link=link,
+        quality=quality,
     )
+
+
+def _session(check: Checker, data: dict) -> SessionSettings:
+    at = ("session",)
+    table = check.table(data, at, required=False) or {}
+    check.known(table, at, KNOWN_KEYS["session"])
+    start = table.get("start", "enter")
+    if start == "enter":
+        return SessionSettings()
+    if isinstance(start, bool) or not isinstance(start, int | float) or not 0 < start <= 600:
+        check.issue((*at, "start"), '"enter" or a countdown of 1-600 s', start)
+        return SessionSettings()
+    return SessionSettings(float(start))
+
+
+def _link(check: Checker, data: dict) -> LinkSettings:
+    at = ("link",)
+    table = check.table(data, at, required=False) or {}
+    check.known(table, at, KNOWN_KEYS["link"])
+    default = LinkSettings()
+    vehicle_ms = check.number(table, (*at, "vehicle_timeout_ms"), minimum=20, maximum=10_000,
+                              default=default.vehicle_timeout_s * 1e3)
+    lockstep_s = check.number(table, (*at, "lockstep_timeout_s"), minimum=0.1, maximum=600,
+                              default=default.lockstep_timeout_s)
+    ack_ms = check.number(table, (*at, "ack_timeout_ms"), minimum=50, maximum=60_000,
+                          default=default.ack_timeout_s * 1e3)
+    if None in (vehicle_ms, lockstep_s, ack_ms):
+        return default
+    return LinkSettings(vehicle_ms / 1e3, float(lockstep_s), ack_ms / 1e3)
+
+
+def _quality(check: Checker, data: dict) -> QualityThresholds:
+    at = ("quality",)
+    table = check.table(data, at, required=False) or {}
+    check.known(table, at, KNOWN_KEYS["quality"])
+    d = QualityThresholds()
+    values = {
+        "max_missing_samples_pct": check.number(table, (*at, "max_missing_samples_pct"),
+                                                minimum=0, maximum=100,
+                                                default=d.max_missing_samples_pct),
+        "max_deadline_misses_pct": check.number(table, (*at, "max_deadline_misses_pct"),
+                                                minimum=0, maximum=100,
+                                                default=d.max_deadline_misses_pct),
+        "max_supervision_stops": check.integer(table, (*at, "max_supervision_stops"), minimum=0,
+                                               maximum=1_000_000,
+                                               default=d.max_supervision_stops),
+        "max_knob_invalid_pct": check.number(table, (*at, "max_knob_invalid_pct"), minimum=0,
+                                             maximum=100, default=d.max_knob_invalid_pct),
+    }
+    if None in values.values():
+        return d
+    return QualityThresholds(**values)
 
 
 def _conditions(check: Checker, data: dict) -> tuple[Condition, ...]:
@@ -367,7 +467,17 @@ def _conditions(check: Checker, data: dict) -> tuple[Condition, ...]:
         if condition.code in names:
             check.issue(("conditions", i, "code"), "a blinded code that is not a condition "
                         "name (it would reveal the condition)", condition.code)
+        elif condition.code[:1].upper() in _hints(condition):
+            check.issue(("conditions", i, "code"), "a blinded code that does not begin with the "
+                        f"first letter of the condition's name or MCA kind ({condition.name}, "
+                        f"{condition.mca}: it would hint at the condition)", condition.code)
     return tuple(conditions)
+
+
+def _hints(condition: Condition) -> set[str]:
+    """First letters a blinded code must not begin with: of the MCA kind and of the name."""
+    name = re.sub(r"^MCA[_-]?", "", condition.name, flags=re.IGNORECASE)
+    return {x[:1].upper() for x in (condition.mca or "", name) if x}
 
 
 def _freeze(value: object) -> object:

@@ -90,12 +90,12 @@ mca = "off"
 
 [[conditions]]
 name = "FILT-closed"
-code = "F2"
+code = "P"
 mca = "filt"
 
 [[conditions]]
 name = "HYB-closed"
-code = "H2"
+code = "W"
 mca = "hyb"
 
 [[phases]]

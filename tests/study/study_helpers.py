@@ -26,7 +26,7 @@ params = { k_x = 0.2 }
 
 [[conditions]]
 name = "BM"
-code = "B"
+code = "Q"
 mca = "external"
 motion_file = "motion/bm.mcap"
 

@@ -12,6 +12,7 @@ Needs the ``evdev`` package (Linux only) and read access to the device file.
 
 from __future__ import annotations
 
+import select
 from collections.abc import Iterable
 from typing import Any
 
@@ -99,6 +100,15 @@ class LinuxInputKnobSource:
             events = []
         self._value = apply_events(self._value, events, self.axis)
         return float(self._value)
+
+    def wait(self, timeout: float) -> bool:
+        """Block until events are waiting or ``timeout`` [s] passed; return whether some are."""
+        readable, _, _ = select.select([self.device.fd], [], [], max(timeout, 0.0))
+        return bool(readable)
+
+    def take_events(self) -> list[tuple[float, str, dict[str, Any]]]:
+        """No input events to report: an evdev device has no datagrams to lose."""
+        return []
 
     def close(self) -> None:
         """Close the device."""

@@ -35,6 +35,7 @@ from __future__ import annotations
 
 import math
 import secrets
+import select
 import socket
 import struct
 import time
@@ -154,6 +155,11 @@ class UdpKnobSource:
         if self.stale_after is not None and time.monotonic() - self._received_at > self.stale_after:
             return None
         return self._raw
+
+    def wait(self, timeout: float) -> bool:
+        """Block until a datagram is waiting or ``timeout`` [s] passed; return whether one is."""
+        readable, _, _ = select.select([self._socket], [], [], max(timeout, 0.0))
+        return bool(readable)
 
     def begin_drive(self) -> None:
         """Take the newest queued value as the start of a drive's sequence (no gap events)."""
