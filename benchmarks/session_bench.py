@@ -74,7 +74,8 @@ from ratings.recording.run_recording import record_run
 from ratings.recording.topics import ACTUATORS, COMMAND, CONTINUOUS, CUES, VEHICLE
 from study.session.batch import run_synthetic_sessions
 from study.session.emulator_process import EmulatorProcess
-from study.session.runner import LOCKSTEP_BLOCK, SessionOptions, prepare_study_motions
+from study.session.preparation import preparation_jobs, prepare_job
+from study.session.runner import SessionOptions
 from study.store.folder import Study
 from study.synthetic.participant import (
     SyntheticTrial,
@@ -187,6 +188,16 @@ def recording_size(folder: Path, participants: list[str]) -> float:
     return float(np.mean(sizes)) / 1e6 if sizes else float("nan")
 
 
+def _prepared_motions(folder: Path, progress: bool) -> list:
+    """Every open-loop motion of the study (computed on the first call, then loaded)."""
+    simulator = load_simulator("dim")
+    with Study.open(folder) as study:
+        return [prepare_job(study.directory, study.protocol, job, load_manoeuvre(job.manoeuvre),
+                            simulator, progress=progress)
+                for job in preparation_jobs(study.directory, study.protocol)
+                if job.kind == "motion"]
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--folder", type=Path,
@@ -196,7 +207,7 @@ def main() -> int:
     parser.add_argument("--parallel", type=int, default=2,
                         help="participants run --processes at a time")
     parser.add_argument("--processes", type=int, default=2)
-    parser.add_argument("--block", type=int, default=LOCKSTEP_BLOCK,
+    parser.add_argument("--block", type=int, default=SessionOptions.lockstep_block,
                         help="samples per lockstep datagram of the block link rows")
     parser.add_argument("--skip-sessions", action="store_true")
     parser.add_argument("--emulator-process", action="store_true",
@@ -207,10 +218,10 @@ def main() -> int:
     if not (args.folder / "study.db").exists():
         make_folder(args.folder)
     with Timer() as timer:
-        motions = prepare_study_motions(args.folder, progress=True)
+        motions = _prepared_motions(args.folder, progress=True)
     report["prepare_motions_s"] = {"wall": timer.wall, "cpu": timer.cpu}
     with Timer() as timer:
-        prepare_study_motions(args.folder, progress=False)
+        _prepared_motions(args.folder, progress=False)
     report["load_cached_motions_s"] = {"wall": timer.wall, "cpu": timer.cpu}
 
     prepared = next(m for m in motions if m.manoeuvre == "thesis-urban")

@@ -119,48 +119,14 @@ def _stand_in_motion(study) -> None:
         _say(f"  {condition}: stand-in motion recorded in {path}")
 
 
-def _prepare_one(job: tuple[Path, str, str]) -> str:
+def _prepare_motions(study, processes: int) -> None:
+    """Compute every open-loop motion of the protocol once, ``processes`` at a time."""
     from mca_runtime.manoeuvres.catalogue import load_manoeuvre
     from mca_runtime.simulator.definition import load_simulator
-    from study.session.motions import prepare_motion
-    from study.store.folder import Study
+    from study.session.preparation import prepare_study
 
-    directory, condition, manoeuvre = job
-    with Study.open(directory) as study:
-        prepare_motion(directory, study.protocol.study_id, study.protocol.condition(condition),
-                       manoeuvre, load_manoeuvre(manoeuvre), load_simulator("dim"))
-    return f"{condition} on {manoeuvre}"
-
-
-def _prepare_motions(study, processes: int) -> None:
-    """Compute every open-loop motion of the protocol once, one process per condition."""
-    from study.session.motions import cache_path
-
-    pairs = set()
-    for phase in study.protocol.phases:
-        if phase.loop == "open":
-            names = phase.conditions if phase.kind == "block" else (phase.condition,)
-            pairs |= {(c, phase.manoeuvre) for c in names}
-    todo = [(study.directory, c, m) for c, m in pairs
-            if study.protocol.condition(c).mca != "external"
-            and not cache_path(study.directory, c, m).is_file()]
-    todo.sort(key=lambda job: job[1:])
-    if not todo:
-        return
-    names = ", ".join(f"{c} on {m}" for _, c, m in todo)
-    _say(f"  computing the open-loop motions ({names}) once, {min(processes, len(todo))} at a "
-         "time; this takes a few minutes")
-    if processes <= 1 or len(todo) == 1:
-        for job in todo:
-            _say(f"  {_prepare_one(job)} done")
-        return
-    import multiprocessing
-    from concurrent.futures import ProcessPoolExecutor, as_completed
-
-    with ProcessPoolExecutor(min(processes, len(todo)),
-                             mp_context=multiprocessing.get_context("fork")) as pool:
-        for future in as_completed([pool.submit(_prepare_one, job) for job in todo]):
-            _say(f"  {future.result()} done")
+    prepare_study(study.directory, study.protocol, load_simulator("dim"), load_manoeuvre,
+                  processes=processes, say=lambda line: _say(f"  {line}"))
 
 
 def _enrol(study, count: int) -> list[str]:

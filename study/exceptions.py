@@ -82,3 +82,7 @@ class ConsoleInputError(StudyError, EOFError):
 
 class SessionError(StudyError, RuntimeError):
     """A session cannot run: wrong participant type, nothing to resume, simulator refused."""
+
+
+class SessionLockedError(SessionError):
+    """Another process runs this participant's session (the message names it)."""

@@ -265,17 +265,29 @@ def _write_cache(path: Path, solution: OfflineSolution) -> None:
             os.unlink(temporary)
 
 
-def _progress_printer(label: str):
+def _progress_printer(label: str, tolerance: float):
+    """Return a bar of the solve's progress in % with an ETA, and its update function.
+
+    An interior-point solve's iteration count is not known in advance; its duality measure
+    falls from the first iterate's to ``tolerance`` roughly geometrically, so the share of
+    that fall on a log scale, ``log(gap₀/gap) / log(gap₀/tolerance)``, is the progress.
+    """
     from tqdm import tqdm
 
-    bar = tqdm(desc=label, unit="it", file=sys.stderr, leave=True)
+    bar = tqdm(desc=label, total=100, unit="%", file=sys.stderr, leave=True,
+               bar_format="{l_bar}{bar}| {n:.0f}/100 % [{elapsed}<{remaining}] {postfix}")
+    first: list[float] = []
 
     def show(record: IterationRecord) -> None:
-        if record.iteration:
-            bar.update(1)
+        gap = max(record.gap, tolerance)
+        if not first:
+            first.append(max(gap, tolerance * 10))
+        span = math.log(first[0] / tolerance)
+        done = 100.0 * min(1.0, math.log(first[0] / gap) / span) if span > 0 else 100.0
+        bar.update(max(0.0, done - bar.n))
         bar.set_postfix_str(
-            f"J={record.objective:.6g} viol={record.violation:.1e} "
-            f"stat={record.stationarity:.1e} gap={record.gap:.1e} step={record.step:.2f}"
+            f"it {record.iteration} J={record.objective:.6g} viol={record.violation:.1e} "
+            f"gap={record.gap:.1e}"
         )
 
     return show, bar
@@ -320,7 +332,7 @@ def solve_offline(
     margin = config.margin
     for attempt in range(_MARGIN_RETRIES + 1):
         problem = offline_problem(definition, reference, weights, margin, SAMPLE_TIME)
-        show, bar = _progress_printer(label) if progress else (None, None)
+        show, bar = _progress_printer(label, config.tolerance) if progress else (None, None)
         try:
             result = solve_ipm(problem, IpmSettings(config.tolerance, config.max_iterations),
                                show)

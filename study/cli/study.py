@@ -50,15 +50,38 @@ def register(commands: CommandRegistry) -> None:
 
     status = group.add_parser(
         "status",
-        help="show progress per participant",
+        help="show progress per participant, and every trial not done",
         description=(
-            "Per participant: trials done/total, aborted and repeated attempts, extra training "
-            "drives, cancelled trials, drop-out; synthetic participants are flagged. Missing "
-            "external motion files are listed."
+            "Per participant: the session (running, interrupted: its process ended before the "
+            "session did, not started, completed, dropped out), trials done/total, aborted and "
+            "repeated attempts, extra training drives, cancelled trials; synthetic "
+            "participants are flagged. Below each participant every trial that is not done: "
+            "aborted attempts with their reasons, trials marked missing (with the leader's "
+            "reason), trials waiting for the leader's decision after an abort, trials still to "
+            "run. Missing external motion files are listed."
         ),
     )
     add_study_folder(status)
     status.set_defaults(func=run_status)
+
+    prepare = group.add_parser(
+        "prepare",
+        help="compute every condition's motion before the first participant",
+        description=(
+            "Compute what the sessions of the study need before anyone sits in the simulator: "
+            "every open-loop condition's motion on its manoeuvre (cached in DIR/motion/, named "
+            "by blinded code; MCA_OFF solves an optimal control problem for minutes) and every "
+            "closed-loop MCA_HYB condition's reference database. Says what it computes and "
+            "about how long it takes, with a progress bar per item; what is prepared already "
+            "is not computed again."
+        ),
+    )
+    add_study_folder(prepare)
+    prepare.add_argument("--processes", type=int, default=2, metavar="N",
+                         help="items computed at a time (default 2: the two cores)")
+    prepare.add_argument("--sim", default="dim", metavar="NAME_OR_FILE",
+                         help="simulator definition (default: dim)")
+    prepare.set_defaults(func=run_prepare)
 
 
 def format_order(study: Study, participant: str) -> str:
@@ -132,19 +155,79 @@ def run_plan(args: argparse.Namespace) -> int:
 
 
 def run_status(args: argparse.Namespace) -> int:
-    """Print progress per participant."""
+    """Print progress per participant and every trial that is not done."""
+    from study.session.lock import session_running
     from study.store.folder import Study
 
     with Study.open(args.dir) as study:
         rows = study.progress()
         print(f"{study.protocol.study_id}: {len(rows)} participant(s)")
         if rows:
-            print(f"  {'participant':<12} {'type':<9} {'status':<12} {'done':>9} {'aborted':>7} "
+            print(f"  {'participant':<12} {'type':<9} {'session':<12} {'done':>9} {'aborted':>7} "
                   f"{'repeated':>8} {'extra tr.':>9} {'cancelled':>9}")
         for p in rows:
             kind = "synthetic" if p.synthetic else "real"
-            print(f"  {p.participant:<12} {kind:<9} {p.status:<12} {p.done:>4}/{p.total:<4} "
+            session = _session_state(p.status, session_running(study.directory, p.participant),
+                                     any(t.started for t in study.trials(p.participant)))
+            print(f"  {p.participant:<12} {kind:<9} {session:<12} {p.done:>4}/{p.total:<4} "
                   f"{p.aborted:>7} {p.repeated:>8} {p.extra_training:>9} {p.cancelled:>9}")
+            for line in trial_notes(study, p.participant):
+                print(f"      {line}")
         for name, path in study.missing_motion_files():
             print(f"missing: {path} (motion of external condition {name})")
+    return 0
+
+
+def _session_state(status: str, running: bool, started: bool) -> str:
+    """Name the session's state in a word: running, interrupted (active, no process) ..."""
+    if running:
+        return "running"
+    return {"enrolled": "not started", "completed": "completed",
+            "dropped_out": "dropped out"}.get(status, "interrupted" if started else "not started")
+
+
+def trial_notes(study: Study, participant: str) -> list[str]:
+    """One line per aborted attempt and per trial not done (never a silent gap)."""
+    events = study.events(participant)
+    missing = {e["trial"]: e for e in events if e["kind"] == "trial_missing"}
+    deferred = {e["trial"] for e in events if e["kind"] == "trial_deferred"}
+    trials = study.trials(participant)
+    latest = {t.index: t.id for t in trials}
+    lines, to_run = [], []
+    for trial in trials:
+        name = f"trial {trial.index} (code {trial.code}, attempt {trial.attempt})"
+        last = latest[trial.index] == trial.id
+        if trial.status == "aborted":
+            why = f"{trial.abort_reason}: {trial.detail}" if trial.detail else trial.abort_reason
+            if trial.id in missing:
+                note = missing[trial.id]
+                lines.append(f"{name}: aborted ({why}) — MISSING: {note['reason']} (decided by "
+                             f"{note['by']})")
+            elif last and trial.abort_reason != "sickness":
+                lines.append(f"{name}: aborted ({why}) — UNDECIDED: session resume asks what "
+                             "follows")
+            else:
+                lines.append(f"{name}: aborted ({why})")
+        elif trial.status == "repeated":
+            lines.append(f"{name}: interrupted, repeated as a new attempt")
+        elif trial.status == "running" and last:
+            lines.append(f"{name}: running")
+        elif trial.status == "planned" and last:
+            later = " (deferred to the end)" if trial.id in deferred else ""
+            to_run.append(f"{trial.index} {trial.code}{later}")
+    if to_run:
+        lines.append(f"to run: {len(to_run)} trial(s): {', '.join(to_run)}")
+    return lines
+
+
+def run_prepare(args: argparse.Namespace) -> int:
+    """Compute every motion and reference database the study needs."""
+    from mca_runtime.manoeuvres.catalogue import load_manoeuvre
+    from mca_runtime.simulator.definition import load_simulator
+    from study.session.preparation import prepare_study
+    from study.store.folder import Study
+
+    with Study.open(args.dir) as study:
+        prepare_study(study.directory, study.protocol, load_simulator(args.sim), load_manoeuvre,
+                      processes=max(1, args.processes))
     return 0

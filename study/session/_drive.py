@@ -1,11 +1,15 @@
 """The live state of one drive of a session and how each sample of it is recorded.
 
 A :class:`Drive` belongs to one :func:`study.session.trial.run_trial`: it writes what the
-simulator sends and what is sent back into the trial's :class:`ratings.recording.recorder.Recorder`
-— one sample at a time (:meth:`Drive.sample`) or, in a fast open-loop session, a lockstep block
-at a time (:meth:`Drive.sample_block`, the same messages, events and console interaction) —
-and keeps the section the car is in, the events still to write, the ratings entered so far
-and the leader's abort request. :class:`DriveAbortError` ends a drive early.
+simulator sent and what was sent back into the trial's :class:`ratings.recording.recorder.Recorder`
+— one sample at a time (:meth:`Drive.sample`; a real-time drive's :class:`LiveSample` through
+:meth:`Drive.live`) or, in a fast open-loop session, a lockstep block at a time
+(:meth:`Drive.sample_block`, the same messages, events and console interaction) — and keeps
+the section the car is in, the events still to write, the ratings entered so far, the
+leader's abort request and the counts of the drive's :class:`~study.session.quality.DriveQuality`.
+A knob that stops giving valid values is flagged in the recording (``knob_invalid`` /
+``knob_valid`` events), never left as a silent stretch of nulls. :class:`DriveAbortError`
+ends a drive early.
 """
 
 from __future__ import annotations
@@ -18,6 +22,9 @@ import numpy as np
 from mca_runtime.link.config import ReceivedBlock, ReceivedVehicle
 from mca_runtime.link.protocol import SimulatorState
 from mca_runtime.mca import McaEvent
+from mca_runtime.simulator.actuators import actuator_sample
+from mca_runtime.simulator.kinematics import cues_sample
+from mca_runtime.simulator.workspace import check_sample
 from ratings.inputs.knob.sampler import Knob
 from ratings.inputs.leader_ratings import PosthocRating, SectionRating
 from ratings.recording.messages import (
@@ -40,7 +47,9 @@ from ratings.recording.topics import (
     VEHICLE,
 )
 from study.session.context import TrialContext
+from study.session.drive_process import LiveSample
 from study.session.motions import PreparedMotion
+from study.session.quality import DriveQuality
 from study.store.states import AbortReason
 from study.synthetic.participant import omi_channels
 
@@ -58,7 +67,7 @@ class DriveAbortError(Exception):
 
 
 class ForwardedKnob:
-    """The knob value the driving simulation forwards with each vehicle state."""
+    """A knob value that arrives with each sample (forwarded, or read by the drive process)."""
 
     def __init__(self) -> None:
         self.raw: float | None = None
@@ -68,7 +77,7 @@ class ForwardedKnob:
 
 
 class Drive:
-    """The live state of one drive: recorder, sections, ratings, abort request."""
+    """The live state of one drive: recorder, sections, ratings, abort request, quality."""
 
     def __init__(self, ctx: TrialContext, recorder: Recorder) -> None:
         self.ctx, self.rec = ctx, recorder
@@ -83,7 +92,8 @@ class Drive:
         source = ctx.knob_source if ctx.knob_source is not None else self.forwarded
         self.knob = Knob(source, recorder.knob_calibration) if self.wants_cr else None
         self.knob_value: float | None = None
-        self.spr: dict[int, tuple[int, int]] = {}  # section -> (store rating id, record number)
+        self._knob_flag = "ok"
+        self.spr: dict[int, tuple[int, int, float]] = {}  # section → (store id, record, value)
         self.pr: tuple[int, int] | None = None
         self.abort_requested = False
         self.events: list[tuple[float, str, dict]] = []
@@ -91,24 +101,41 @@ class Drive:
         self.samples = 0
         self.upcoming = 0  # open loop: index of the motion's next event to copy
         self.bar = None if ctx.progress is None else ctx.progress(ctx.vehicle.n, trial.code)
+        # quality counts
+        self._last_seq = -1
+        self.missing = self.gaps = 0
+        self.deadline_misses = self.supervision_stops = 0
+        self.knob_samples = self.knob_invalid = self.knob_gaps = 0
+        self.refused = 0
 
     # -- events ------------------------------------------------------------------------------
 
     def event(self, t: float, kind: str, **detail: Any) -> None:
         self.events.append((t, kind, detail))
 
-    def mca_events(self, events: list[McaEvent]) -> None:
+    def mca_events(self, events: list[McaEvent] | tuple[McaEvent, ...]) -> None:
         for e in events:
             self.events.append((e.t, e.kind, dict(e.detail)))
+            self.supervision_stops += e.kind == "supervision_stop"
 
-    def flush_events(self) -> None:
+    def link_events(self, events: list[McaEvent]) -> None:
         # A link event is never later than the last sample recorded: states received after
         # an abort (or the rest of its block) are not part of the drive.
-        for e in self.ctx.bridge.drain_events():
+        for e in events:
             self.events.append((min(e.t, self.t), e.kind, dict(e.detail)))
-        take_events = getattr(self.ctx.knob_source, "take_events", None)
+            if e.kind == "datagrams_refused":
+                self.refused += int(e.detail.get("total", 0))
+
+    def flush_events(self) -> None:
+        if self.ctx.bridge is not None:
+            self.link_events(self.ctx.bridge.drain_events())
+        take_events = getattr(self.ctx.knob_events, "take_events", None)
         if take_events is not None:  # what happened to the knob's input (gaps, refusals ...)
-            self.events.extend(take_events())
+            for t, kind, detail in take_events():
+                self.events.append((self.t if t is None else t, kind, detail))
+                self.knob_gaps += kind == "knob_datagram_gap"
+                if kind == "knob_datagrams_refused":
+                    self.refused += int(detail.get("total", 0))
         self.events.sort(key=lambda e: e[0])
         for t, kind, detail in self.events:
             self.rec.write(EVENTS, event_message(max(t, 0.0), kind, detail))
@@ -116,20 +143,42 @@ class Drive:
 
     # -- one sample ----------------------------------------------------------------------------
 
+    def live(self, s: LiveSample) -> None:
+        """Record one state of a real-time drive (answered in the drive process)."""
+        received = ReceivedVehicle(s.sample, s.seq, s.sent_ns, s.received_ns,
+                                   s.received_wall_ns, s.knob_raw)
+        command, prepared = s.command, self.ctx.prepared
+        if prepared is not None:
+            k = s.seq
+            f, omega = prepared.cue_f[k], prepared.cue_omega[k]
+            states, in_limits = prepared.actuators.sample(k), bool(prepared.in_limits[k])
+        else:
+            definition = self.ctx.definition
+            pos, vel, acc = command.pos, command.vel, command.acc
+            f, omega = cues_sample(definition, pos, vel, acc)
+            states = actuator_sample(definition, pos, vel, acc)
+            in_limits = check_sample(definition, pos, vel, acc, states).in_limits
+        self.mca_events(s.events)
+        self.sample(received, command, f, omega, states, in_limits, s.diagnostics)
+
     def sample(self, received: ReceivedVehicle, command: Any, f: Any, omega: Any,
                actuators: Any, in_limits: bool, diagnostics: dict[str, Any] | None) -> None:
         s = received.sample
         t = s.t
         if self.samples == 0:
             self.event(t, "trial_start")
+        self._count_seq(received.seq, 1)
         self.t = t
         write_sample(self.rec, s, command, f, omega, actuators, in_limits, diagnostics)
+        if diagnostics is not None and diagnostics.get("missed"):
+            self.deadline_misses += 1
         if self.knob is not None:
             if self.forwarded is not None:
                 raw = received.knob_raw
                 self.forwarded.raw = None if math.isnan(raw) else raw
             knob = self.knob.sample(t)
             self.knob_value = knob.value
+            self._knob_quality(t, knob.flag)
             self.rec.write(CONTINUOUS, knob.message())
         if self.ctx.rater is not None and self.ctx.prepared is None:
             self.ctx.rater.observe(omi_channels(s.f, s.omega, f, omega), s.section)
@@ -140,7 +189,28 @@ class Drive:
             self.bar.update(1)
         self.flush_events()
         self._interact(t)
-        self._check_following()
+        if self.ctx.fast:
+            self._check_following()
+
+    def _count_seq(self, seq: int, n: int) -> None:
+        if seq > self._last_seq + 1:
+            self.missing += seq - self._last_seq - 1
+            self.gaps += 1
+        self._last_seq = max(self._last_seq, seq + n - 1)
+
+    def _knob_quality(self, t: float, flag: str) -> None:
+        self.knob_samples += 1
+        self.knob_invalid += flag != "ok"
+        if flag != self._knob_flag:
+            self._knob_flag_change(t, flag)
+
+    def _knob_flag_change(self, t: float, flag: str) -> None:
+        """Flag in the recording where the knob stops (or starts again) giving valid values."""
+        if flag == "ok":
+            self.event(t, "knob_valid", was=self._knob_flag)
+        else:
+            self.event(t, "knob_invalid", flag=flag)
+        self._knob_flag = flag
 
     def _sections(self, section: int, t: float, station: float) -> None:
         if section == self.section:
@@ -169,6 +239,10 @@ class Drive:
         """Return the name of a section id (empty outside the course's sections)."""
         return self.names[section - 1] if 0 < section <= len(self.names) else ""
 
+    def interact(self, t: float) -> None:
+        """Show the status line and act on what the leader typed (also between samples)."""
+        self._interact(t)
+
     def _interact(self, t: float) -> None:
         console = self.ctx.console
         if not self.ctx.fast:
@@ -186,7 +260,9 @@ class Drive:
             if kind == "correct" and section not in self.spr:
                 self.ctx.console.say(f"  no SPR of section {section} to correct yet")
                 return
-            self.record_section(section, rating)
+            old = self.record_section(section, rating)
+            if kind == "correct":
+                self.ctx.console.say(f"  SPR {section}: {old:g} → {rating:g} (corrected)")
 
     def _check_following(self) -> None:
         state = self.ctx.bridge.simulator_state
@@ -195,6 +271,16 @@ class Drive:
             why = faults[-1].text if faults else "no fault reported"
             raise DriveAbortError(AbortReason.TECHNICAL,
                                   f"simulator stopped following ({state.name}): {why}")
+
+    def quality(self, sent_last_seq: int | None = None) -> DriveQuality:
+        """Return the drive's quality (``sent_last_seq``: the last state the simulator sent)."""
+        missing, gaps = self.missing, self.gaps
+        if sent_last_seq is not None and sent_last_seq > self._last_seq:
+            missing += sent_last_seq - self._last_seq
+            gaps += 1
+        return DriveQuality(self.samples, missing, gaps, self.ctx.prepared is None,
+                            self.deadline_misses, self.supervision_stops, self.knob_samples,
+                            self.knob_invalid, self.knob_gaps, self.refused)
 
     # -- a block of samples (fast open loop) ---------------------------------------------------
 
@@ -224,6 +310,7 @@ class Drive:
         change or key is handled, as after that sample.
         """
         records, k0 = block.records[:n], block.seq
+        self._count_seq(k0, n)
         t, section = records["t"], records["section"]
         before = np.concatenate(([self.section], section[:-1]))
         second = np.floor(t)
@@ -266,15 +353,24 @@ class Drive:
                 prepared.in_limits[k:stop]),
         }
         if self.knob is not None:
-            blocks[CONTINUOUS] = self.knob.sample_block(t)
-            value = blocks[CONTINUOUS]["value"][-1]
-            self.knob_value = None if math.isnan(value) else float(value)
+            knob = blocks[CONTINUOUS] = self.knob.sample_block(t)
+            values, raw = knob["value"], knob["raw"]
+            flags = np.where(~np.isnan(values), "ok",
+                             np.where(np.isfinite(raw), "out_of_range", "not_finite"))
+            self.knob_samples += values.size
+            self.knob_invalid += int((flags != "ok").sum())
+            previous = np.concatenate(([self._knob_flag], flags[:-1]))
+            for i in np.flatnonzero(flags != previous).tolist():  # as sample by sample
+                self._knob_flag_change(float(t[i]), str(flags[i]))
+            last = values[-1]
+            self.knob_value = None if math.isnan(last) else float(last)
         cached = {name: (encoded, k) for name, encoded in prepared.telemetry.items()}
         self.rec.write_block(blocks, cached)
 
     # -- ratings -------------------------------------------------------------------------------
 
-    def record_section(self, section: int, value: float) -> None:
+    def record_section(self, section: int, value: float) -> float | None:
+        """Record an SPR (a correction if the section has one); return the value it replaces."""
         previous = self.spr.get(section)
         entry = SectionRating(self.rec.last_t, section, value, self.ctx.entered_by,
                               replaces=None if previous is None else previous[1])
@@ -282,7 +378,8 @@ class Drive:
         stored = self.ctx.study.record_section_rating(
             self.ctx.trial.participant, section, value, entered_by=self.ctx.entered_by,
             replaces=None if previous is None else previous[0])
-        self.spr[section] = (stored.id, record)
+        self.spr[section] = (stored.id, record, value)
+        return None if previous is None else previous[2]
 
     def record_posthoc(self, value: float) -> None:
         entry = PosthocRating(self.rec.last_t, value, self.ctx.entered_by)

@@ -16,8 +16,10 @@ from collections.abc import Sequence
 from dataclasses import replace
 from pathlib import Path
 
+from mca_runtime.simulator.definition import load_simulator
 from study.exceptions import SessionError
-from study.session.runner import Session, SessionOptions, SessionResult, prepare_study_motions
+from study.session.preparation import prepare_study
+from study.session.runner import Session, SessionOptions, SessionResult
 from study.store.folder import Study
 
 __all__ = ["run_synthetic_sessions"]
@@ -53,8 +55,13 @@ def run_synthetic_sessions(
     if processes < 1:
         raise SessionError(f"processes: expected at least 1, found {processes}")
     directory = Path(directory).absolute()
-    prepare_study_motions(directory, simulator=options.simulator,
-                          load_manoeuvre=options.load_manoeuvre, progress=options.progress)
+    if options.load_manoeuvre is None:
+        from mca_runtime.manoeuvres.catalogue import load_manoeuvre
+    else:
+        load_manoeuvre = options.load_manoeuvre
+    with Study.open(directory) as study:
+        prepare_study(directory, study.protocol, load_simulator(options.simulator),
+                      load_manoeuvre, progress=options.progress, say=lambda line: None)
     # pool workers may not fork an emulator process of their own: they use a thread
     quiet = replace(options, progress=False, emulator_process=False)
     jobs = [(directory, p, quiet, resume) for p in participants]

@@ -6,7 +6,7 @@ An open-loop trial plays a simulator motion known before the drive (thesis ch. 6
 * a computed MCA (``filt``, ``mpc``, ``opt``, ``off``, ``hyb``): :func:`mca_runtime.mca.make_mca`
   with the condition's parameters is stepped over the manoeuvre
   (:func:`mca_runtime.mca.run_streaming`) and the run is recorded with
-  :func:`ratings.recording.run_recording.record_run` as ``DIR/motion/<condition>_<manoeuvre>.mcap``
+  :func:`ratings.recording.run_recording.record_run` as ``DIR/motion/<code>_<manoeuvre>.mcap``
   — a valid trial recording (command, cues, actuators, events, diagnostics) that can be replayed.
   It is written under a temporary name and renamed into place, under a lock, so concurrent
   sessions compute it once and a crash never leaves a half cache; or
@@ -157,9 +157,12 @@ def mca_params(params: Mapping[str, object]) -> dict[str, str]:
     return out
 
 
-def cache_path(directory: Path, condition: str, manoeuvre: str) -> Path:
-    """Where the computed motion of ``condition`` on ``manoeuvre`` is cached."""
-    return directory / MOTION_DIR / f"{condition}_{manoeuvre}.mcap"
+def cache_path(directory: Path, condition: Condition, manoeuvre: str) -> Path:
+    """Where the computed motion of ``condition`` on ``manoeuvre`` is cached.
+
+    Named by the blinded code: the leader sees no condition names, also not in the folder.
+    """
+    return directory / MOTION_DIR / f"{condition.code}_{manoeuvre}.mcap"
 
 
 class _TimedMca:
@@ -350,7 +353,7 @@ def prepare_motion(
                 f"{path}: motion file of external condition {condition.name}: expected a "
                 "recording with /sim/command (place it in the study folder), found none")
         return _load_once(path, condition, manoeuvre, vehicle, definition, None)
-    path = cache_path(directory, condition.name, manoeuvre)
+    path = cache_path(directory, condition, manoeuvre)
     expected = _identity(study_id, condition, manoeuvre, definition)
     with _locked(path.parent):
         if not path.is_file():

@@ -91,9 +91,35 @@ class Rows:
         return latest(self.conn.execute(TRIALS_OF, (participant,)).fetchall())
 
     def next_row(self, participant: str) -> sqlite3.Row | None:
-        """Return the first slot's latest attempt that is planned or running."""
-        return next((r for r in self.latest_rows(participant).values()
-                     if r["status"] in UNFINISHED), None)
+        """Return the first slot's latest attempt that is planned or running.
+
+        An attempt the leader deferred (repeat *later*) comes after every other one.
+        """
+        deferred = self.deferred_ids(participant)
+        todo = [r for r in self.latest_rows(participant).values() if r["status"] in UNFINISHED]
+        return next((r for r in todo if r["id"] not in deferred), todo[0] if todo else None)
+
+    def deferred_ids(self, participant: str) -> set[int]:
+        """Ids of the attempts the leader deferred to the end of the session."""
+        return {row[0] for row in self.conn.execute(
+            "SELECT trial FROM events WHERE participant = ? AND kind = 'trial_deferred'",
+            (participant,))}
+
+    def missing_ids(self, participant: str) -> set[int]:
+        """Ids of the aborted attempts whose slot the leader marked missing."""
+        return {row[0] for row in self.conn.execute(
+            "SELECT trial FROM events WHERE participant = ? AND kind = 'trial_missing'",
+            (participant,))}
+
+    def undecided_rows(self, participant: str) -> list[sqlite3.Row]:
+        """Slots whose latest attempt was aborted (not for sickness) with no decision yet.
+
+        The leader decides: another attempt (now or later) or the trial is missing.
+        """
+        missing = self.missing_ids(participant)
+        return [r for r in self.latest_rows(participant).values()
+                if r["status"] == TrialStatus.ABORTED and r["abort_reason"] != "sickness"
+                and r["id"] not in missing]
 
     def trial(self, trial_id: int) -> TrialRecord:
         """Return the record of one attempt."""
@@ -127,7 +153,14 @@ class Rows:
             return 0.0
         held = self.conn.execute("SELECT 1 FROM events WHERE kind = 'break' AND trial = ?",
                                  (last["id"],)).fetchone()
-        return 0.0 if held else float(last["break_after_s"])
+        if held:
+            return 0.0
+        progress = self.conn.execute(
+            "SELECT detail_json FROM events WHERE kind = 'break_progress' AND trial = ? "
+            "ORDER BY id DESC LIMIT 1", (last["id"],)).fetchone()
+        if progress is None:
+            return float(last["break_after_s"])
+        return max(0.0, float(json.loads(progress[0])["left_s"]))  # interrupted: what was left
 
     def event(self, participant: str | None, kind: str, trial: int | None = None,
               **detail: Any) -> None:
@@ -168,9 +201,13 @@ class Rows:
         self.event(participant, f"participant_{action}", status_from=status, status_to=new,
                    **fields)
 
-    def repeat(self, participant: str, row: sqlite3.Row) -> tuple[TrialRecord | None, bool]:
-        """Append a planned attempt of ``row``'s slot unless max_attempts is reached."""
-        if row["attempt"] >= self.max_attempts:
+    def repeat(self, participant: str, row: sqlite3.Row,
+               override: bool = False) -> tuple[TrialRecord | None, bool]:
+        """Append a planned attempt of ``row``'s slot unless max_attempts is reached.
+
+        ``override``: the leader chose one more attempt although the limit is reached.
+        """
+        if row["attempt"] >= self.max_attempts and not override:
             self.event(participant, "repeat_refused", trial=row["id"],
                        max_attempts=self.max_attempts)
             return None, True
@@ -198,9 +235,9 @@ class Rows:
             self.event(participant, "dropout_detail", detail=detail)
 
     def finish_if_done(self, participant: str) -> None:
-        """Mark an active participant completed once no slot is left to run."""
+        """Mark an active participant completed once no slot is left to run or to decide."""
         slots = self.latest_rows(participant).values()
-        if any(r["status"] in UNFINISHED for r in slots):
+        if any(r["status"] in UNFINISHED for r in slots) or self.undecided_rows(participant):
             return
         if self.participant_row(participant)["status"] != ParticipantStatus.ACTIVE:
             return

@@ -60,7 +60,8 @@ from study.store.states import (
 __all__ = ["RESERVED_EVENTS", "Study"]
 RESERVED_EVENTS = frozenset({action for _, action in TRIAL_TRANSITIONS} | {
     "study_created", "enrolled", "repeat", "repeat_refused", "break", "training_inconsistent",
-    "dropout_detail"})
+    "dropout_detail", "trial_deferred", "trial_missing", "break_progress",
+    "attempt_limit_override"})
 """Journal kinds written by the store (besides ``participant_*`` and ``rating_*``)."""
 
 
@@ -247,9 +248,13 @@ class Study:
         return [TrialRecord.from_row(r) for r in self._conn.execute(TRIALS_OF, (participant,))]
 
     def recording_path(self, trial: TrialRecord) -> Path:
-        """Return where the runner writes a trial's recording (DESIGN.md), one file per attempt."""
+        """Return where the runner writes a trial's recording, one file per attempt.
+
+        ``recordings/<participant>/<nn>_<code>_r<rep>[_a<attempt>].mcap``: named by the
+        blinded code, so that the folder tells the leader no condition.
+        """
         suffix = "" if trial.attempt == 1 else f"_a{trial.attempt}"
-        name = f"{trial.index:02d}_{trial.condition}_r{trial.repetition}{suffix}.mcap"
+        name = f"{trial.index:02d}_{trial.code}_r{trial.repetition}{suffix}.mcap"
         return self.directory / RECORDINGS / trial.participant / name
 
     # -- trial lifecycle ---------------------------------------------------------------------
@@ -361,6 +366,73 @@ class Study:
             status = self._rows.participant_row(participant)["status"]
             return AbortOutcome(self._rows.trial(row["id"]), new, status, refused)
 
+    def undecided_trials(self, participant: str) -> list[TrialRecord]:
+        """Trials whose last attempt was aborted and the leader has not decided what follows.
+
+        Each needs a decision before the session goes on: another attempt
+        (:meth:`repeat_trial`) or the trial is missing (:meth:`mark_missing`).
+        """
+        self._rows.participant_row(participant)
+        return [TrialRecord.from_row(r) for r in self._rows.undecided_rows(participant)]
+
+    def repeat_trial(self, participant: str, index: int, *, later: bool = False,
+                     by: str = "leader", why: str = "") -> TrialRecord:
+        """Add an attempt of trial ``index`` (the leader's decision), now or ``later``.
+
+        Allowed after an aborted attempt (also when the protocol's ``max_attempts`` are used:
+        the override is journalled) or a completed one whose data quality the leader rejects.
+        A ``later`` attempt runs after every other trial of the session.
+
+        Raises
+        ------
+        IllegalTransitionError
+            The participant is not active, or the trial's last attempt is planned or running.
+        """
+        with transaction(self._conn):
+            person = self._rows.participant_row(participant)
+            row = self._rows.latest_rows(participant).get(index)
+            what = f"participant {participant}: cannot repeat trial {index}"
+            if person["status"] != ParticipantStatus.ACTIVE:
+                raise IllegalTransitionError(f"{what}: status {person['status']}")
+            if row is None or row["status"] not in (TrialStatus.ABORTED, TrialStatus.COMPLETED):
+                found = "no such trial" if row is None else f"its last attempt is {row['status']}"
+                raise IllegalTransitionError(f"{what}: expected an aborted or completed last "
+                                             f"attempt, found {found}")
+            override = row["attempt"] >= self.protocol.policy.max_attempts
+            new, _ = self._rows.repeat(participant, row, override=override)
+            if override:
+                self._rows.event(participant, "attempt_limit_override", trial=new.id,
+                                 index=index, attempt=new.attempt,
+                                 max_attempts=self.protocol.policy.max_attempts, by=by)
+            if later:
+                self._rows.event(participant, "trial_deferred", trial=new.id, index=index, by=by,
+                                 why=why)
+            return new
+
+    def mark_missing(self, participant: str, index: int, reason: str, *,
+                     by: str = "leader") -> TrialRecord:
+        """Record the leader's decision that trial ``index`` stays missing, with ``reason``.
+
+        Raises
+        ------
+        IllegalTransitionError
+            The trial's last attempt was not aborted, or no reason is given.
+        """
+        if not isinstance(reason, str) or not reason.strip():
+            raise IllegalTransitionError(f"participant {participant}: trial {index} missing: "
+                                         "expected a reason, found none")
+        with transaction(self._conn):
+            row = self._rows.latest_rows(participant).get(index)
+            if row is None or row["status"] != TrialStatus.ABORTED:
+                found = "no such trial" if row is None else f"its last attempt is {row['status']}"
+                raise IllegalTransitionError(f"participant {participant}: cannot mark trial "
+                                             f"{index} missing: expected an aborted last "
+                                             f"attempt, found {found}")
+            self._rows.event(participant, "trial_missing", trial=row["id"], index=index,
+                             attempt=row["attempt"], reason=reason.strip(), by=by)
+            self._rows.finish_if_done(participant)
+            return self._rows.trial(row["id"])
+
     def mark_training_inconsistent(self, participant: str, note: str = "") -> TrialRecord:
         """Add a training drive because the leader judged the ratings inconsistent (ch. 6.4.2).
 
@@ -456,18 +528,36 @@ class Study:
 
     # -- breaks, leader actions, ratings ------------------------------------------------------
 
-    def record_break(self, participant: str, taken_s: float) -> None:
-        """Journal that the break after the last completed trial was held for ``taken_s`` [s]."""
-        if not (isinstance(taken_s, int | float) and math.isfinite(taken_s) and taken_s >= 0):
-            raise IllegalTransitionError(f"break length: expected a finite number ≥ 0 [s], "
-                                         f"found {taken_s!r}")
+    def record_break(self, participant: str, taken_s: float, *, skipped: bool = False,
+                     extended_s: float = 0.0) -> None:
+        """Journal that the break after the last completed trial is over.
+
+        ``taken_s`` [s] of wall clock (of this part of it, after a resume); ``skipped``: the
+        leader cut it short; ``extended_s`` [s]: the leader added that much.
+        """
+        for name, value in (("break length", taken_s), ("break extension", extended_s)):
+            if not (isinstance(value, int | float) and math.isfinite(value) and value >= 0):
+                raise IllegalTransitionError(f"{name}: expected a finite number ≥ 0 [s], "
+                                             f"found {value!r}")
         with transaction(self._conn):
-            last = self._rows.last_completed(participant)
-            if last is None:
-                raise IllegalTransitionError(f"participant {participant}: no completed trial to "
-                                             "hold a break after")
+            last = self._last_completed_or_fail(participant)
             self._rows.event(participant, "break", trial=last["id"],
-                             planned_s=last["break_after_s"], taken_s=float(taken_s))
+                             planned_s=last["break_after_s"], taken_s=float(taken_s),
+                             skipped=skipped, extended_s=float(extended_s))
+
+    def record_break_progress(self, participant: str, taken_s: float, left_s: float) -> None:
+        """Journal how far a break has come, so that an interrupted one resumes with ``left_s``."""
+        with transaction(self._conn):
+            last = self._last_completed_or_fail(participant)
+            self._rows.event(participant, "break_progress", trial=last["id"],
+                             taken_s=float(taken_s), left_s=float(left_s))
+
+    def _last_completed_or_fail(self, participant: str) -> sqlite3.Row:
+        last = self._rows.last_completed(participant)
+        if last is None:
+            raise IllegalTransitionError(f"participant {participant}: no completed trial to hold "
+                                         "a break after")
+        return last
 
     def log_event(self, participant: str | None, kind: str, **detail: Any) -> None:
         """Append a leader action or runner observation to the journal (JSON ``detail``).

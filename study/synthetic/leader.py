@@ -54,8 +54,12 @@ class SyntheticInput:
             return "y" if r is None or r >= self.planted.leader_consistent_r else "n"
         if prompt.kind == "abort_reason":
             return "s" if self._aborting else "o"
-        if prompt.kind == "continue":
-            return "y"
+        if prompt.kind in ("continue", "start", "after_abort"):
+            return "y" if prompt.kind == "continue" else ""  # start now; the default choice
+        if prompt.kind == "missing_reason":
+            return "synthetic session: the attempts of the planted leader are used up"
+        if prompt.kind == "quality":
+            return "n"  # a synthetic drive is kept as recorded
         raise ConsoleInputError(f"synthetic participant: no answer to {prompt.kind!r} prompts")
 
     def key(self, t: float, waiting: Prompt | None) -> str | None:

@@ -384,6 +384,7 @@ def build_planted_study(directory: Path, *, participants: Sequence[str] = PARTIC
                     break
                 if missing is not None and (pid, trial.index) == tuple(missing):
                     study.abort_trial(pid, "technical", detail="projector failed", repeat=False)
+                    study.mark_missing(pid, trial.index, "projector failed; not repeated")
                     continue
                 if trial.kind != "trial":
                     path.parent.mkdir(parents=True, exist_ok=True)

@@ -1,4 +1,5 @@
 import queue
+import re
 import struct
 import threading
 import time
@@ -201,9 +202,11 @@ def _arrivals(vehicle, arrived):
 def test_driven_loop_answers_every_state_once_in_order_like_run_streaming():
     vehicle = pulse_drive(80)
     batch = run_streaming(_mpc(), vehicle)
-    report = run_driven(_mpc(), _arrivals(vehicle, lambda k: time.monotonic()),
+    # Arrival stamps 10 s ahead: a deadline no stall of this VM reaches (this test is about
+    # order and completeness; the deadline is the next tests' subject).
+    report = run_driven(_mpc(), _arrivals(vehicle, lambda k: time.monotonic() + 10.0),
                         config=RunnerConfig(deadline=0.0095))
-    assert len(report.records) == vehicle.n and report.misses == 0  # arrived now: in time
+    assert len(report.records) == vehicle.n and report.misses == 0
     np.testing.assert_array_equal(_commands(report.steps),
                                   np.hstack((batch.motion.pos, batch.motion.vel,
                                              batch.motion.acc)))
@@ -214,14 +217,16 @@ def test_states_that_arrived_past_their_deadline_get_the_fallback_without_a_step
     vehicle = pulse_drive(60)
     stale = set(range(20, 25))  # a backlog: these arrived 50 ms before they were read
 
-    def arrived(k):
-        return time.monotonic() - (0.05 if k in stale else 0.0)
+    def arrived(k):  # the others 10 s ahead: no stall of a loaded machine makes them late
+        return time.monotonic() + (-0.05 if k in stale else 10.0)
 
     report = run_driven(_mpc(), _arrivals(vehicle, arrived), config=RunnerConfig())
     missed = [r.tick for r in report.records if r.missed]
     assert missed == sorted(stale) and len(report.records) == vehicle.n
     reasons = [e.detail["reason"] for e in report.events if e.kind == "deadline_miss"]
-    assert len(reasons) == 5 and all(r.startswith("arrived 50.") for r in reasons)
+    late_ms = [float(re.fullmatch(r"arrived (\d+\.\d) ms before it was read", r).group(1))
+               for r in reasons]
+    assert len(late_ms) == 5 and min(late_ms) >= 50.0
     assert [s.command.t for s in report.steps] == list(vehicle.t)  # none skipped or repeated
     _assert_continuous(SimMotion.from_commands([s.command for s in report.steps]))
 
@@ -237,10 +242,14 @@ def test_a_slow_step_in_the_driven_loop_falls_back_until_the_worker_is_free():
         return time.monotonic()
 
     report = run_driven(mca, _arrivals(vehicle, arrived), config=RunnerConfig())
-    reasons = [e.detail["reason"] for e in report.events if e.kind == "deadline_miss"]
-    assert reasons[0] == "step not done by the deadline"
-    assert set(reasons[1:]) <= {"worker busy with a late step"} and len(reasons) >= 2
-    assert len(report.records) == vehicle.n
+    reasons = {e.detail["tick"]: e.detail["reason"] for e in report.events
+               if e.kind == "deadline_miss"}
+    slow = mca.slow_tick
+    assert reasons[slow] == "step not done by the deadline"
+    # while the slow job runs, every state is answered by the fallback at once (a loaded
+    # machine may add misses elsewhere; these are certain)
+    assert reasons[slow + 1] == reasons[slow + 2] == "worker busy with a late step"
+    assert report.misses == len(reasons) and len(report.records) == vehicle.n
     _assert_continuous(SimMotion.from_commands([s.command for s in report.steps]))
 
 

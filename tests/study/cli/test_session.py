@@ -56,6 +56,6 @@ def test_a_synthetic_participant_is_enrolled_and_run_from_the_command_line(tmp_p
         assert PlantedParameters.from_json(person.planted) == draw_planted(
             study.seed, "S01", study.protocol.knob)
         (trial,) = study.trials("S01")
-        assert trial.status == "completed" and trial.file.endswith("01_FILT_r1.mcap")
+        assert trial.status == "completed" and trial.file.endswith("01_Z_r1.mcap")
     assert main(["study", "status", str(folder)]) == 0
     assert "S01          synthetic completed" in capsys.readouterr().out

@@ -41,8 +41,9 @@ def test_init_plan_status_participant_add(tmp_path, capsys):
     capsys.readouterr()
     assert main(["study", "status", str(folder)]) == 0
     out = capsys.readouterr().out
-    assert re.search(r"P02\s+real\s+dropped_out\s+0/11\s+0\s+0\s+0\s+11", out)
-    assert re.search(r"S01\s+synthetic\s+enrolled\s+0/11", out)
+    assert re.search(r"P02\s+real\s+dropped out\s+0/11\s+0\s+0\s+0\s+11", out)
+    assert re.search(r"S01\s+synthetic\s+not started\s+0/11", out)
+    assert "to run: 11 trial(s): 1 " in out  # every trial not done is listed
 
 
 def test_user_errors_exit_2_with_one_clear_line(tmp_path, capsys):

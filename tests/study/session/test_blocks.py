@@ -7,7 +7,6 @@ import dataclasses
 import pandas as pd
 import pytest
 
-import study.session.runner
 from ratings.recording.reader import read_recording
 from study.session.runner import SessionOptions, run_session
 from study.store.folder import Study
@@ -25,8 +24,7 @@ _SAMPLED = ("/vehicle/motion", "/sim/command", "/sim/cues", "/sim/actuators",
 _TIMING = ("bridge_statistics", "synthetic_knob_planned")
 
 
-def _run(tmp_path, name: str, block: int, dropout_at: float | None, monkeypatch):
-    monkeypatch.setattr(study.session.runner, "LOCKSTEP_BLOCK", block)
+def _run(tmp_path, name: str, block: int, dropout_at: float | None):
     folder = create_study(tmp_path / name, OPEN_SPR)
     planted = dataclasses.replace(draw_planted(folder.seed, "P01", folder.protocol.knob),
                                   dropout_at=dropout_at)
@@ -35,7 +33,7 @@ def _run(tmp_path, name: str, block: int, dropout_at: float | None, monkeypatch)
     directory = folder.directory
     folder.close()
     options = SessionOptions(synthetic=True, fast=True, progress=False,
-                             load_manoeuvre=short_manoeuvre)
+                             load_manoeuvre=short_manoeuvre, lockstep_block=block)
     result = run_session(directory, "P01", options)
     with Study.open(directory) as opened:
         trials = [(t.index, t.attempt, t.status, t.abort_reason) for t in opened.trials("P01")]
@@ -53,9 +51,9 @@ def _events(recording):
 
 @pytest.mark.slow
 @pytest.mark.parametrize("dropout_at", [None, 0.37], ids=["completed", "sick-mid-drive"])
-def test_blocks_record_the_same_trials_as_single_samples(tmp_path, monkeypatch, dropout_at):
-    one = _run(tmp_path, "one", 1, dropout_at, monkeypatch)
-    blocks = _run(tmp_path, "blocks", 100, dropout_at, monkeypatch)
+def test_blocks_record_the_same_trials_as_single_samples(tmp_path, dropout_at):
+    one = _run(tmp_path, "one", 1, dropout_at)
+    blocks = _run(tmp_path, "blocks", 100, dropout_at)
     assert blocks[0].stopped == one[0].stopped == ("completed" if dropout_at is None
                                                     else "dropped_out")
     assert blocks[1] == one[1]  # the same attempts, statuses, abort reasons

@@ -71,7 +71,7 @@ def test_a_computed_motion_is_cached_once_and_replayed_identically(tmp_path, mon
         thread.join()
     assert calls == ["filt"]                                   # computed once, under the lock
     first = results[0]
-    assert first.source == cache_path(tmp_path, "FILT", "training")
+    assert first.source == cache_path(tmp_path, FILT, "training")
     for other in results[1:]:
         assert np.array_equal(other.sim.pos, first.sim.pos) and other.sha256 == first.sha256
     reference = run_streaming(original("filt", SIM, mca_params(FILT.params), vehicle), vehicle)
@@ -114,7 +114,7 @@ def test_an_external_motion_file_is_replayed_and_checked_against_the_manoeuvre(t
     condition, motion = _external(tmp_path, vehicle)
     prepared = prepare_motion(tmp_path, "s", condition, "training", vehicle, SIM)
     assert np.array_equal(prepared.sim.acc, motion.acc) and prepared.in_limits.all()
-    assert not cache_path(tmp_path, "BM", "training").exists()   # external: never cached
+    assert not cache_path(tmp_path, condition, "training").exists()   # external: never cached
     _external(tmp_path, vehicle, samples=vehicle.n - 10)
     with pytest.raises(MotionPreparationError, match=f"expected {vehicle.n} commands"):
         prepare_motion(tmp_path, "s", condition, "training", vehicle, SIM)

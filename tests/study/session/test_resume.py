@@ -26,10 +26,10 @@ class Interrupted(Console):
         super().__init__(SyntheticInput(planted), quiet(), live_interval_s=0)
         self.at = at
 
-    def ask_training_consistent(self, phase, r):
+    def ask_training_consistent(self, phase, evidence, r):
         if self.at == "training":
             raise KeyboardInterrupt
-        return super().ask_training_consistent(phase, r)
+        return super().ask_training_consistent(phase, evidence, r)
 
     def break_countdown(self, seconds, **kwargs):
         if self.at == "break":

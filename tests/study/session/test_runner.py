@@ -159,11 +159,13 @@ def test_run_refuses_a_begun_session_and_the_wrong_participant_kind(tmp_path, mo
     with pytest.raises(SessionError, match="participant P01 is synthetic: run it with"):
         Session(study, "P01", SessionOptions(load_manoeuvre=short_manoeuvre))
     study.start_trial("P01")
-    with pytest.raises(SessionError, match=r"the session has begun .* session resume"):
-        Session(study, "P01", FAST, output=quiet()).run()
+    with (pytest.raises(SessionError, match=r"the session has begun .* session resume"),
+          Session(study, "P01", FAST, output=quiet()) as session):
+        session.run()
     study.drop_out("P01", "other")
-    with pytest.raises(SessionError, match="nothing to run, status dropped_out"):
-        Session(study, "P01", FAST, output=quiet()).run(resume=True)
+    with (pytest.raises(SessionError, match="nothing to run, status dropped_out"),
+          Session(study, "P01", FAST, output=quiet()) as session):
+        session.run(resume=True)
     study.enrol_participant("R01")
     with pytest.raises(SessionError, match="participant R01 is real: drop --synthetic"):
         Session(study, "R01", FAST)

@@ -171,7 +171,7 @@ def test_technical_abort_repeats_the_slot_as_a_new_attempt(make_study):
                                                                                     "planned")
     nxt = study.next_trial("P01")
     assert nxt.id == outcome.repeat.id
-    assert study.recording_path(nxt).name == "01_FILT_r1_a2.mcap"
+    assert study.recording_path(nxt).name == "01_A_r1_a2.mcap"  # by blinded code
     # max_attempts (3): the third technical abort is not repeated any more
     study.start_trial("P01")
     study.abort_trial("P01", "technical")
