@@ -69,8 +69,8 @@ def _knob(port: int, raw_max: float, stop) -> None:
     from ratings.inputs.knob.udp import UdpKnobDevice
 
     def raw(t: float) -> float:  # a participant turning the knob slowly up and down
-        return raw_max * (0.35 + 0.3 * math.sin(2 * math.pi * t / 23.0)
-                          + 0.1 * math.sin(2 * math.pi * t / 3.1))
+        return raw_max * (0.45 + 0.3 * math.sin(2 * math.pi * t / 23.0)
+                          + 0.1 * math.sin(2 * math.pi * t / 3.1))  # within 0.05-0.85
 
     device = UdpKnobDevice(port, raw)
     device.run(100.0, until=stop.is_set)
@@ -148,8 +148,9 @@ def _trial_numbers(study: Study, trial) -> dict:
                                 "gaps": int((jumps > 0).sum()) + int(sent > n and t[-1] < sent - 1)}
     if "/mca/diagnostics" in recording.topics and len(recording["/mca/diagnostics"]):
         d = recording["/mca/diagnostics"]
-        missed = d["missed"].fillna(False).astype(bool) if "missed" in d else np.zeros(len(d), bool)
-        step = d["step_ms"].to_numpy(dtype=float)
+        missed = (d["missed"].fillna(False).astype(bool) if "missed" in d
+                  else np.zeros(len(d), bool))
+        step = d["step_ms [ms]"].to_numpy(dtype=float)
         row["deadline_misses"] = int(missed.sum())
         row["fallbacks_counted"] = int((events["kind"] == "deadline_miss").sum())
         row["step_ms_p50"], row["step_ms_p99"] = (float(v) for v in np.percentile(step, [50, 99]))

@@ -71,6 +71,8 @@ class TrialContext:
         ``progress(total, desc)`` returns an object with ``update(n)`` and ``close()`` (tqdm).
     lockstep_block : int
         Fast open loop: samples per datagram (1: one at a time).
+    drive_priority : str
+        Real time: the priority the drive process got (recorded in the metadata).
     cpu_latency_us : int or None
         CPU wake-up latency request held during the drive [µs]
         (:func:`mca_runtime.process_tuning.cpu_wakeup_latency`); None: none.
@@ -97,3 +99,4 @@ class TrialContext:
     progress: Callable[[int, str], Any] | None = None
     lockstep_block: int = 100
     cpu_latency_us: int | None = None
+    drive_priority: str = ""

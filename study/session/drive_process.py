@@ -28,6 +28,7 @@ import gc
 import multiprocessing
 import os
 import queue
+import signal
 import threading
 import time
 import traceback
@@ -127,6 +128,25 @@ class DrivePlan:
     """``knob(t) -> raw``: the shared knob value (None: the value forwarded with the state)."""
     runner: RunnerConfig = field(default_factory=RunnerConfig)
     cpu_latency_us: int | None = None
+    nice: int | None = -10
+    """The drive process's nice value (a higher priority than the session's; kept if not
+    permitted); None: unchanged."""
+
+
+def _raise_priority(nice: int | None) -> str:
+    """Run this process at ``nice`` (a lower value is a higher priority); say what it got.
+
+    The loop needs little CPU but needs it on time; a lab PC also renders the visuals. A
+    lower nice value than the session's needs the privilege (root or CAP_SYS_NICE); without it
+    the process keeps its priority, and the recording says so.
+    """
+    if nice is None:
+        return "unchanged (not asked)"
+    try:
+        os.setpriority(os.PRIO_PROCESS, 0, nice)
+    except PermissionError:
+        return f"unchanged, nice {os.getpriority(os.PRIO_PROCESS, 0)} (no permission for {nice})"
+    return f"nice {nice}"
 
 
 class _Outbox:
@@ -298,18 +318,27 @@ class _Loop:
 def _child(plan: DrivePlan, conn, control, parent: int) -> None:
     """Run the drive process: freeze what it inherited, drive, report how it ended."""
     gc.freeze()  # nothing inherited is ever scanned: a collection here stays short
+    # First the priority, then the threads: on Linux the nice value is per thread (a new
+    # thread inherits its creator's), and a sender thread of lower priority that the scheduler
+    # preempts while it holds the interpreter lock would stall the loop behind it.
+    priority = _raise_priority(plan.nice)
     outbox = _Outbox(conn)
+    outbox.put(("priority", priority))
     try:
         end = _Loop(plan, control, outbox, parent).run()
     except BaseException:
         end = DriveEnd("error", f"the drive process failed:\n{traceback.format_exc()}")
     outbox.put(("end", end))
     outbox.close()
-    os._exit(0)  # no atexit handlers, no flushing of the parent's inherited buffers
+    os._exit(0)  # no atexit handlers, no flushing (nor locking) of inherited buffers
 
 
 class DriveProcess:
     """The parent's handle of one real-time drive (lifecycle: start, poll until end, close).
+
+    The child is made with ``os.fork`` directly, not with :mod:`multiprocessing`'s process
+    start-up: that closes ``sys.stdin`` in the child, which deadlocks when the console's input
+    thread held stdin's lock at the fork (it always does, waiting for the leader's next line).
 
     Parameters
     ----------
@@ -317,25 +346,32 @@ class DriveProcess:
     """
 
     def __init__(self, plan: DrivePlan) -> None:
-        if "fork" not in multiprocessing.get_all_start_methods():
+        if not hasattr(os, "fork"):
             raise SessionError("real-time drives run in a forked process (Linux); this system "
                                "cannot fork")
         context = multiprocessing.get_context("fork")
         self._conn, child_conn = context.Pipe(duplex=False)
         control_child, self._control = context.Pipe(duplex=False)
-        self._process = context.Process(target=_child,
-                                        args=(plan, child_conn, control_child, os.getpid()),
-                                        name="cuelab-drive", daemon=True)
-        self._process.start()
+        parent = os.getpid()
+        self._pid = os.fork()
+        if self._pid == 0:  # the child: never returns
+            try:
+                self._conn.close()
+                self._control.close()
+                _child(plan, child_conn, control_child, parent)
+            finally:
+                os._exit(0)
         child_conn.close()
         control_child.close()
+        self._status: int | None = None
         self.end: DriveEnd | None = None
         """How the drive ended, once the child said so (or died)."""
 
     def poll(self, timeout: float) -> list[tuple]:
         """Return the messages that arrived within ``timeout`` [s] (samples in batches).
 
-        Messages: ``("started", local_port)``, ``("samples", [LiveSample, ...])``,
+        Messages: ``("priority", what the child got)``, ``("started", local_port)``,
+        ``("samples", [LiveSample, ...])``,
         ``("link_events", [McaEvent, ...])``, ``("end", DriveEnd)``. A child that died
         without saying how ends the drive as ``error``.
         """
@@ -348,9 +384,9 @@ class DriveProcess:
                     break
                 message = self._conn.recv()
             except (EOFError, OSError):
-                self._process.join(1.0)
+                status = self._wait(1.0)
                 self.end = DriveEnd("error", "the drive process ended without a word (exit "
-                                    f"code {self._process.exitcode})")
+                                    f"status {status})")
                 messages.append(("end", self.end))
                 break
             messages.append(message)
@@ -363,14 +399,26 @@ class DriveProcess:
         with contextlib.suppress(BrokenPipeError, OSError):
             self._control.send("abort")
 
+    def _wait(self, timeout: float) -> int | None:
+        """Reap the child within ``timeout`` [s]; return its wait status (None: still alive)."""
+        deadline = time.monotonic() + timeout
+        while self._status is None:
+            pid, status = os.waitpid(self._pid, os.WNOHANG)
+            if pid:
+                self._status = status
+                break
+            if time.monotonic() >= deadline:
+                break
+            time.sleep(0.01)
+        return self._status
+
     def close(self) -> None:
-        """Wait for the child (terminated if it does not end within 10 s)."""
-        if self._process.is_alive() and self.end is None:
+        """Wait for the child (killed if it does not end within 10 s)."""
+        if self.end is None:
             self.abort()
-        self._process.join(10.0)
-        if self._process.is_alive():
-            self._process.terminate()
-            self._process.join()
+        if self._wait(10.0) is None:
+            os.kill(self._pid, signal.SIGKILL)
+            self._wait(5.0)
         self._conn.close()
         self._control.close()
 

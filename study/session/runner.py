@@ -464,6 +464,8 @@ class Session:
             if events:
                 self.study.log_event(self.participant, "knob_between_drives",
                                      events=[{"kind": k, **d} for _, k, d in events])
+        if "CR" in trial.ratings:
+            self.console.say(f"  knob: {self._knob_status()}")
         ready = self.console.ask_start(
             position, total, trial.code, kind=trial.kind, attempt=trial.attempt,
             max_attempts=self.study.protocol.policy.max_attempts, loop=trial.loop,
@@ -473,6 +475,27 @@ class Session:
         if not ready:
             self.study.log_event(self.participant, "paused_by_leader", index=trial.index)
         return ready
+
+    def _knob_status(self) -> str:
+        """Describe the knob before a CR drive: is it connected, what does it read."""
+        calibration = self.study.protocol.knob
+        if self.synthetic_input is not None:
+            return "the synthetic participant's"
+        if self._keyboard is not None:
+            return f"keyboard, {self._keyboard.rating:.1f} (↑/↓ turn it)"
+        if self._knob is None:
+            return ("the value the driving simulation forwards with each vehicle state (shown "
+                    "once the drive runs; '--' on the status line: none)")
+        raw, age = self._knob.read(), self._knob.shared.age_s
+        source = self._knob.source
+        peer = getattr(source, "peer", None)
+        if peer is None and hasattr(source, "peer"):
+            return f"udp port {source.address[1]}: NO DEVICE has connected yet"
+        if raw is None or age > 1.0:
+            return f"{type(source).__name__}: no value for {age:.0f} s — is the knob on?"
+        value = calibration.rating(raw)
+        shown = "out of the calibrated range" if value is None else f"{value:.1f}"
+        return f"connected, reads {shown}"
 
     def _decide(self, trial: TrialRecord, reason: str) -> bool:
         """Ask what follows an aborted attempt and apply it; False: the leader paused."""

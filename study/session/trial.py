@@ -139,7 +139,8 @@ def _realtime(ctx: TrialContext) -> TrialOutcome:
         first = next(i for i, (kind, _) in enumerate(arrived) if kind in ("started", "end"))
         if arrived[first][0] == "end":  # refused (or failed) before anything was driven
             return TrialOutcome(False, detail=arrived[first][1].detail)
-        ctx = _started(ctx)
+        priority = next((value for kind, value in arrived if kind == "priority"), "unknown")
+        ctx = replace(_started(ctx), drive_priority=priority)
         with _recorder(ctx) as recorder:
             drive = Drive(ctx, recorder)
             end = _monitor(process, drive, arrived[first + 1:])
@@ -317,6 +318,8 @@ def _metadata(ctx: TrialContext) -> TrialMetadata:
              "link": "udp lockstep" if ctx.fast else "udp real time (drive process)"}
     if ctx.cpu_latency_us is not None:
         extra["cpu_latency_us"] = str(ctx.cpu_latency_us)
+    if ctx.drive_priority:
+        extra["drive_process_priority"] = ctx.drive_priority
     if ctx.prepared is not None:
         extra |= {"motion_file": str(ctx.prepared.source.relative_to(ctx.study.directory)
                                      if ctx.prepared.source.is_relative_to(ctx.study.directory)

@@ -269,17 +269,21 @@ class UdpKnobDevice:
         self.nonce: int | None = None
         self.seq = 0
 
-    def connect(self, timeout_s: float = 5.0) -> int:
-        """Send HELLO until the WELCOME arrives; return the nonce.
+    def connect(self, timeout_s: float | None = 5.0, until: Callable[[], bool] = lambda: False,
+                ) -> int | None:
+        """Send HELLO every 0.1 s until the WELCOME arrives; return the nonce.
+
+        ``timeout_s`` None: keep trying (a device waits for the session) until ``until()``,
+        then return None.
 
         Raises
         ------
         RatingInputError
             No WELCOME within ``timeout_s``.
         """
-        deadline = time.monotonic() + timeout_s
+        deadline = math.inf if timeout_s is None else time.monotonic() + timeout_s
         self._socket.settimeout(0.1)
-        while time.monotonic() < deadline:
+        while time.monotonic() < deadline and not until():
             self._socket.sendto(encode_hello(), (LOOPBACK, self.port))
             try:
                 data = self._socket.recv(64)
@@ -290,6 +294,8 @@ class UdpKnobDevice:
                 if magic == MAGIC and kind == _WELCOME:
                     self.nonce = nonce
                     return nonce
+        if timeout_s is None:
+            return None
         raise RatingInputError(f"knob device: no WELCOME from {LOOPBACK}:{self.port} within "
                                f"{timeout_s:g} s")
 
@@ -300,8 +306,9 @@ class UdpKnobDevice:
         self.seq += 1
 
     def run(self, rate_hz: float = 100.0, until: Callable[[], bool] = lambda: False) -> None:
-        """Connect, then send at ``rate_hz`` until ``until()`` is true (a dry-run knob)."""
-        self.connect()
+        """Connect (waiting for the session), then send at ``rate_hz`` until ``until()``."""
+        if self.connect(None, until) is None:
+            return
         start = time.monotonic()
         k = 0
         while not until():
