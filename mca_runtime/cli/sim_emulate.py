@@ -82,6 +82,13 @@ def register(commands: CommandRegistry) -> None:
         help="lockstep mode: report a fault when the command answering a sample has not come "
         "after this long (default: 2)",
     )
+    parser.add_argument(
+        "--knob-profile",
+        default=None,
+        metavar="NAME_OR_FILE",
+        help="forward a scripted knob with every vehicle state, for dry runs without a knob: a "
+        "CSV of t,raw points (the shipped 'dry-run', or a file); default: none (NaN)",
+    )
     parser.set_defaults(func=_emulate)
 
 
@@ -103,8 +110,11 @@ def _emulate(args: argparse.Namespace) -> int:
         command_timeout_cycles=args.command_timeout,
         lockstep_timeout_s=args.lockstep_timeout,
     )
+    from mca_runtime.emulator.knob_profile import load_knob_profile
+
     simulator = load_simulator(args.sim)
     manoeuvre = load_manoeuvre(args.manoeuvre)
+    knob = None if args.knob_profile is None else load_knob_profile(args.knob_profile)
     handler = logging.StreamHandler(sys.stderr)
     handler.setFormatter(logging.Formatter("%(message)s"))
     logger = logging.getLogger("mca_runtime.emulator.server")
@@ -112,12 +122,14 @@ def _emulate(args: argparse.Namespace) -> int:
     logger.setLevel(logging.INFO)
     previous_sigterm = signal.signal(signal.SIGTERM, _interrupt)
     try:
-        with Emulator(config, simulator, manoeuvre) as emulator:
+        with Emulator(config, simulator, manoeuvre, knob=knob) as emulator:
             mode = "lockstep" if args.lockstep else f"real time ×{args.speed:g}"
             print(
                 f"emulating on 127.0.0.1:{emulator.port} ({mode}); simulator {simulator.name!r}; "
                 f"default drive {manoeuvre.name!r} ({manoeuvre.n} samples, "
-                f"{manoeuvre.duration:.1f} s); waiting for START - Ctrl-C stops",
+                f"{manoeuvre.duration:.1f} s); knob "
+                f"{'profile ' + args.knob_profile if knob else 'none'}; waiting for START - "
+                "Ctrl-C stops",
                 flush=True,
             )
             with contextlib.suppress(KeyboardInterrupt):
