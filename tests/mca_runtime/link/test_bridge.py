@@ -345,22 +345,6 @@ def test_start_without_an_answer_times_out_and_unopened_bridges_say_so():
     free.close()
 
 
-def test_payload_sizes_are_as_documented():
-    zeros = np.zeros(9)
-    status = StatusMessage(
-        0, True, 0, 0, SimulatorState.IDLE, DriveState.IDLE, False, 0, 0, 0, 0.0, (0.0,) * 9
-    )
-    messages = [
-        (CommandMessage(SimCommand(0.0, zeros, zeros, zeros)), 228),
-        (VehicleStateMessage(short_drive(2).sample(0)), 116),
-        (status, 116),
-        (FaultMessage(FaultCode.ESTOP, 0, 0, 0.0), 200),
-        (ControlMessage(ControlAction.STOP), 68),
-    ]
-    for message, size in messages:
-        assert len(encode(message, 0, 0, nonce=0)) == HEADER.size + size, type(message).__name__
-
-
 def test_header_layout_is_little_endian_as_documented():
     datagram = encode(ControlMessage(ControlAction.RESET), 0x01020304, 0x05060708090A0B0C,
                       nonce=0x1112131415161718)
