@@ -57,7 +57,7 @@ class LinuxInputKnobSource:
             import evdev
         except ImportError:
             raise RatingInputError("knob evdev: the evdev package is not installed (Linux only; "
-                                   "pip install evdev)") from None
+                                   "pip install -e '.[knob]', needs a C compiler)") from None
         try:
             self.device = evdev.InputDevice(path)
         except OSError as error:

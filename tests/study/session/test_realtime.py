@@ -350,11 +350,12 @@ def _uinput_refusal() -> str | None:
     return None
 
 
+UINPUT_REFUSAL = _uinput_refusal()
+
+
+@pytest.mark.skipif(UINPUT_REFUSAL is not None,
+                    reason=f"a virtual uinput device is needed: {UINPUT_REFUSAL}")
 def test_an_evdev_knob_axis_is_the_cr_input(tmp_path, emulator):
-    refusal = _uinput_refusal()
-    if refusal is not None:
-        print(f"evdev knob test skipped: {refusal}")
-        pytest.skip(f"a virtual uinput device is needed: {refusal}")
     import evdev
 
     axis = evdev.AbsInfo(value=0, min=0, max=1023, fuzz=0, flat=0, resolution=0)
