@@ -15,7 +15,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from ratings.recording._scan import ChannelMessages, Scan
+from ratings.recording._scan import ChannelMessages
 from ratings.recording.corrections import chain_problems
 from ratings.recording.topics import CONTINUOUS, SECTION, Topic
 from ratings.scale import KnobCalibration
@@ -26,7 +26,6 @@ __all__ = [
     "check_knob",
     "check_records",
     "check_sections",
-    "check_summary",
     "check_times",
     "validate_fully",
 ]
@@ -234,18 +233,3 @@ def validate_fully(
         except (ValueError, fastjsonschema.JsonSchemaException) as error:
             problems.add("schema", f"JSON Schema: {error}", topic.name, record)
 
-
-def check_summary(scan: Scan, problems: ProblemLog) -> None:
-    """Compare the message counts of the summary (if any) with the messages read.
-
-    Channels whose chunks were skipped (not read) are not compared.
-    """
-    if scan.statistics is None:
-        return
-    for channel_id, count in scan.statistics.channel_message_counts.items():
-        channel = scan.channels.get(channel_id)
-        if channel is None or channel_id in scan.unread_channels:
-            continue
-        read = len(scan.messages[channel_id]) if channel_id in scan.messages else 0
-        if read != count:
-            problems.add("summary", f"summary counts {count} messages, {read} read", channel.topic)

@@ -1,16 +1,15 @@
-"""Decode all messages of a topic into typed columns, with a check equivalent to its schema.
+"""Decode all JSON messages of a topic into typed columns, with a check equivalent to its schema.
 
-The JSON Schema of a topic (:func:`ratings.recording.topics.json_schema`) and the msgspec types
+JSON messages are every message of format 1 and, in format 2, those of the topics without a
+fixed layout (events, ratings entered by hand, diagnostics); the CDR messages of format 2 are
+decoded by :mod:`ratings.recording.cdr`, into the same :class:`DecodedTopic`. The JSON Schema
+of a topic (:func:`ratings.recording.topics.json_schema`) and the msgspec types
 here are both generated from the same :class:`ratings.recording.topics.Field` declarations. Every
 message is decoded by ``msgspec`` straight into a struct, which checks keys (required, no unknown
 ones), types (a JSON ``true`` is not a number), vector lengths, bounds and string patterns;
 numpy then checks integrality of integer fields. A bad message is named by its index with
 msgspec's reason (field path included). Deviations from a JSON-Schema validator, all
 stricter: numbers must be finite doubles (``1e999`` is rejected).
-
-Topics of fixed layout (and diagnostics, in their first message's layout) are first offered
-to the compiled decoder (:mod:`ratings.recording._numeric_json`, via :func:`_numeric_columns`); it
-gives the same columns bit for bit or declines, and then everything below applies.
 
 Speed (``benchmarks/reader_bench.py``): messages are decoded in batches of :data:`BATCH`
 and each batch is turned into columns at once, so only one batch's Python objects are alive
@@ -38,7 +37,6 @@ import numpy as np
 import pandas as pd
 
 from mca_runtime.process_tuning import paused_gc
-from ratings.recording._scan import Payloads
 from ratings.recording.topics import NONFINITE_SPELLINGS, Column, Field, Topic
 
 __all__ = ["BATCH", "DecodedTopic", "check_message", "decode_topic"]
@@ -342,9 +340,6 @@ def decode_topic(topic: Topic, datas: Sequence[bytes]) -> DecodedTopic:
     DecodedTopic
         Columns of the messages that match the schema; indices and reasons of the others.
     """
-    numeric = _numeric_columns(topic, datas)
-    if numeric is not None:
-        return numeric
     with paused_gc():  # the decoded objects are freed before the collector runs again
         if topic.extra_fields:
             decoded, rows, errors = _decode_all(topic, datas[:])
@@ -361,87 +356,6 @@ def decode_topic(topic: Topic, datas: Sequence[bytes]) -> DecodedTopic:
         columns = {k: _take(v, ~drop) for k, v in columns.items()}
         nulls = {k: v[~drop] for k, v in nulls.items()}
     return DecodedTopic(columns, rows_array, errors, nulls)
-
-
-def _numeric_columns(topic: Topic, datas: Sequence) -> DecodedTopic | None:
-    """Decode by the compiled decoder (:mod:`ratings.recording._numeric_json`), or None.
-
-    None for topics with other kinds of fields, and when any message is not in the template
-    layout or breaks a bound or integrality: then msgspec decodes the topic, with its
-    reasons per message. numba is imported here, on first use, so that writing a recording
-    does not load it.
-    """
-    from ratings.recording._numeric_json import joined, layout_template, numeric_template
-
-    if len(datas) == 0:
-        return None
-    located = datas.located if isinstance(datas, Payloads) else lambda: joined(datas)
-    if topic.extra_fields:
-        first = _first_object(datas[0])
-        template = None if first is None else layout_template(first)
-        slots = None if template is None else template.decode(*located())
-        columns = None if slots is None else _layout_columns(topic, first, slots)
-        return None if columns is None else DecodedTopic(columns, np.arange(len(datas)))
-    template = numeric_template(topic)
-    slots = None if template is None else template.decode(*located())
-    if slots is None:
-        return None
-    columns: dict[str, Any] = {}
-    nulls: dict[str, np.ndarray] = {}
-    for k, column in enumerate(topic.columns):
-        leaf = column.field
-        columns[column.label] = slots.values[:, k]
-        if leaf.kind == "raw" or leaf.nullable:
-            nulls[column.label] = slots.nulls[:, k].copy()
-        if leaf.kind == "boolean":
-            columns[column.label] = slots.values[:, k] == 1.0
-        elif leaf.kind == "integer":
-            columns[column.label], reasons = _integers(column, slots.values[:, k], nulls)
-            if reasons:
-                return None
-    return DecodedTopic(columns, np.arange(len(datas), dtype=np.int64), [], nulls)
-
-
-def _first_object(data: Any) -> dict | None:
-    """Return the first message decoded if it is a JSON object (its layout is the template)."""
-    try:
-        decoded = msgspec.json.decode(data)
-    except msgspec.DecodeError:
-        return None
-    return decoded if isinstance(decoded, dict) else None
-
-
-def _layout_columns(topic: Topic, first: dict, slots: Any) -> dict[str, Any] | None:
-    """Columns of a topic with extra fields as :func:`_mapping_columns` builds them, or None.
-
-    None where msgspec's result would differ or report a bad message: a required field
-    missing or not a number within its bound, strings that all spell non-finite numbers
-    (msgspec's column would be floats).
-    """
-    declared = {c.path: c for c in topic.columns}
-    keys = list(first)
-    required = [c.path for c in topic.columns if c.field.required]
-    columns: dict[str, Any] = {}
-    for key in required + [k for k in keys if k not in required]:
-        if key not in keys:
-            return None
-        k = keys.index(key)
-        column = declared.get(key)
-        if k in slots.strings:
-            values = slots.strings[k]
-            if key in required or set(values) <= NONFINITE_SPELLINGS.keys():
-                return None
-        elif type(first[key]) is bool:
-            if key in required:
-                return None
-            values = (slots.values[:, k] == 1.0).tolist()
-        else:
-            values = slots.values[:, k]
-            low = column.field.minimum if key in required else None
-            if low is not None and (values < low).any():
-                return None
-        columns[column.label if column is not None else key] = values
-    return columns
 
 
 def _take(values: Any, keep: np.ndarray) -> Any:

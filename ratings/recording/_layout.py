@@ -1,14 +1,24 @@
 """Byte layouts of the MCAP records that the scanner and the index locator read directly.
 
 From the MCAP specification (all integers little-endian): every record is an opcode byte and
-a u64 length, then its fields.
+a u64 length, then its fields. :func:`records_at` reads many fixed-layout records at once.
 """
 
 from __future__ import annotations
 
 import struct
 
-__all__ = ["CHUNK_HEAD", "INDEX_HEAD", "MESSAGE_FIXED", "MESSAGE_HEAD", "RECORD"]
+import numpy as np
+
+__all__ = [
+    "CHUNK_HEAD",
+    "INDEX_HEAD",
+    "MESSAGE_FIXED",
+    "MESSAGE_HEAD",
+    "MESSAGE_RECORD",
+    "RECORD",
+    "records_at",
+]
 
 RECORD = struct.Struct("<BQ")
 """Opcode and record length."""
@@ -20,3 +30,29 @@ INDEX_HEAD = struct.Struct("<HI")
 """Message index: channel, byte length of the entries."""
 MESSAGE_FIXED = RECORD.size + MESSAGE_HEAD.size
 """Opcode + length + the fixed message fields: 31 bytes before a message's data."""
+MESSAGE_RECORD = np.dtype([("op", "u1"), ("length", "<u8"), ("channel", "<u2"),
+                           ("sequence", "<u4"), ("log", "<u8"), ("publish", "<u8")])
+"""The first :data:`MESSAGE_FIXED` bytes of a message record, as a numpy structured dtype."""
+
+
+def records_at(buffer: np.ndarray, positions: np.ndarray, dtype: np.dtype) -> np.ndarray:
+    """Return the records of ``dtype`` that start at ``positions`` in ``buffer`` (a copy).
+
+    One numpy gather over a view of ``buffer`` with a record at every byte offset (stride 1),
+    so the records need no alignment. Every position must leave room for a whole record.
+
+    Parameters
+    ----------
+    buffer : numpy.ndarray
+        uint8.
+    positions : numpy.ndarray
+        int64 byte offsets.
+    dtype : numpy.dtype
+        The record layout (packed: its itemsize is the record's size).
+    """
+    if len(buffer) < dtype.itemsize:
+        if len(positions):
+            raise ValueError(f"{len(buffer)} bytes hold no {dtype.itemsize}-byte record")
+        return np.zeros(0, dtype)
+    every_byte = np.ndarray((len(buffer) - dtype.itemsize + 1,), dtype, buffer, 0, (1,))
+    return every_byte[positions]

@@ -14,6 +14,11 @@ Recordings keep the simulator topics in chunks of their own (``Topic.chunk_group
 reader of the trial topics skips three quarters of the bytes. Without a summary (a file cut
 by a crash) the channels are not known up front and every chunk is read.
 
+The summary section (after the data end record) is kept apart (:class:`Summary`): its
+schema and channel records, statistics, chunk, attachment and metadata indexes, summary
+offsets, and the footer's CRC with the CRC computed over the bytes, so that
+:mod:`ratings.recording._summary` can hold each of them against the data section.
+
 Damage never raises: it is collected as :class:`Damage` entries (byte offset and what), and
 the scan continues with the next record where the record framing is intact, or stops at a
 torn record at the end of the file (a crash), noting how many bytes and which time span were
@@ -33,9 +38,22 @@ import numpy as np
 import zstandard
 from mcap.data_stream import ReadDataStream
 from mcap.opcode import Opcode
-from mcap.records import Attachment, Channel, Header, Metadata, Schema, Statistics
+from mcap.records import (
+    Attachment,
+    AttachmentIndex,
+    Channel,
+    ChunkIndex,
+    Footer,
+    Header,
+    Metadata,
+    MetadataIndex,
+    Schema,
+    Statistics,
+    SummaryOffset,
+)
 
 from ratings.exceptions import RecordingFormatError
+from ratings.recording._index import index_entries, locate_messages
 from ratings.recording._layout import (
     CHUNK_HEAD,
     INDEX_HEAD,
@@ -44,7 +62,17 @@ from ratings.recording._layout import (
     RECORD,
 )
 
-__all__ = ["MAGIC", "ChannelMessages", "Damage", "Payloads", "Scan", "scan_mcap"]
+__all__ = [
+    "MAGIC",
+    "ChannelMessages",
+    "ChunkRecord",
+    "Damage",
+    "Payloads",
+    "Scan",
+    "Summary",
+    "record_name",
+    "scan_mcap",
+]
 
 MAGIC = b"\x89MCAP0\r\n"
 
@@ -166,35 +194,125 @@ class Payloads(Sequence):
 
 
 @dataclass
+class ChunkRecord:
+    """A chunk record of the data section: where it is, its header, its message indexes.
+
+    Attributes
+    ----------
+    offset, length : int
+        File offset and size of the record (opcode and length included) [bytes].
+    start, end : int
+        Message start and end time of the header [ns].
+    size, crc : int
+        Uncompressed size [bytes] and CRC of the records, as the header says.
+    compression : str
+    payload : memoryview
+        The compressed records.
+    indexes : list of (int, int, int)
+        Its message index records: channel, file offset of the entries, number of entries.
+    index_records : dict
+        Channel → file offset of its message index record.
+    index_length : int
+        Bytes of all its message index records.
+    """
+
+    offset: int
+    length: int
+    start: int
+    end: int
+    size: int
+    crc: int
+    compression: str
+    payload: memoryview = field(repr=False)
+    indexes: list[tuple[int, int, int]] = field(default_factory=list)
+    index_records: dict[int, int] = field(default_factory=dict)
+    index_length: int = 0
+
+
+@dataclass
+class Summary:
+    """The summary section and the footer, as found (empty for a file without them).
+
+    Attributes
+    ----------
+    start, offset_start : int
+        Where the footer says the summary and its summary offsets start (0: none).
+    crc : int
+        The footer's summary CRC (0: not computed by the writer).
+    computed_crc : int or None
+        CRC-32 of the bytes it covers (from ``start`` to the footer's ``summary_crc``).
+    records : list of (int, int, int)
+        Every record after the data end: file offset, opcode, size [bytes].
+    """
+
+    start: int = 0
+    offset_start: int = 0
+    crc: int = 0
+    computed_crc: int | None = None
+    schemas: dict[int, Schema] = field(default_factory=dict)
+    channels: dict[int, Channel] = field(default_factory=dict)
+    statistics: Statistics | None = None
+    chunk_indexes: list[ChunkIndex] = field(default_factory=list)
+    attachment_indexes: list[AttachmentIndex] = field(default_factory=list)
+    metadata_indexes: list[MetadataIndex] = field(default_factory=list)
+    offsets: list[SummaryOffset] = field(default_factory=list)
+    records: list[tuple[int, int, int]] = field(default_factory=list)
+
+
+@dataclass
 class Scan:
-    """Everything recovered from one MCAP file."""
+    """Everything recovered from one MCAP file.
+
+    ``schemas`` and ``channels`` are the records of the data section (also those inside
+    chunks); the summary's are in :attr:`summary`. ``attachment_records`` and
+    ``metadata_records`` give the file offset and size of each of ``attachments`` and
+    ``metadata``.
+    """
 
     header: Header | None = None
     schemas: dict[int, Schema] = field(default_factory=dict)
     channels: dict[int, Channel] = field(default_factory=dict)
     messages: dict[int, ChannelMessages] = field(default_factory=dict)
     metadata: list[Metadata] = field(default_factory=list)
+    metadata_records: list[tuple[int, int]] = field(default_factory=list)
     attachments: list[Attachment] = field(default_factory=list)
-    statistics: Statistics | None = None
+    attachment_records: list[tuple[int, int]] = field(default_factory=list)
     damage: list[Damage] = field(default_factory=list)
     data_end: bool = False
+    data_crc: int = 0
+    """The data end record's CRC of the data section (0: not computed by the writer)."""
+    computed_data_crc: int | None = None
+    """CRC-32 of the data section's bytes, computed where ``data_crc`` is not 0."""
     footer: bool = False
-    chunk_count: int = 0
-    unread_channels: set[int] = field(default_factory=set)
-    """Channels with messages in chunks that were skipped (``skip_topics``)."""
+    chunks: list[ChunkRecord] = field(default_factory=list)
+    summary: Summary = field(default_factory=Summary)
+    unread_counts: dict[int, int] = field(default_factory=dict)
+    """Messages per channel in chunks that were skipped (``skip_topics``), by their indexes."""
+    unread_chunks: list[ChunkRecord] = field(default_factory=list)
+    """The chunks that were skipped (left compressed)."""
 
+    @property
+    def unread_channels(self) -> set[int]:
+        """Channels with messages in chunks that were skipped (``skip_topics``)."""
+        return set(self.unread_counts)
 
-@dataclass
-class _Chunk:
-    offset: int
-    start: int
-    end: int
-    size: int
-    crc: int
-    compression: str
-    payload: memoryview
-    indexes: list[tuple[int, int, int]] = field(default_factory=list)
-    """Its message index records: channel, file offset of the entries, number of entries."""
+    @property
+    def chunk_count(self) -> int:
+        """Chunk records in the data section."""
+        return len(self.chunks)
+
+    @property
+    def statistics(self) -> Statistics | None:
+        """The summary's statistics record."""
+        return self.summary.statistics
+
+    def all_channels(self) -> dict[int, Channel]:
+        """Return the channels of the data section, with those only the summary has."""
+        return self.summary.channels | self.channels
+
+    def schema(self, schema_id: int) -> Schema | None:
+        """Return the schema record of an id: the data section's, else the summary's."""
+        return self.schemas.get(schema_id) or self.summary.schemas.get(schema_id)
 
 
 def _parse(reader: Any, content: memoryview) -> Any:
@@ -225,10 +343,9 @@ def scan_mcap(data: bytes, verify_crc: bool = True, skip_topics: Collection[str]
         raise RecordingFormatError(f"not an MCAP recording: the file {what}")
     scan = Scan()
     view = memoryview(data)
-    chunks: list[_Chunk] = []
     segments: list[tuple[int, memoryview, bool]] = []  # (file offset, records, chunked)
     pos, n = len(MAGIC), len(data)
-    current: _Chunk | None = None
+    current: ChunkRecord | None = None
     while pos < n:
         if n - pos < RECORD.size:
             scan.damage.append(
@@ -241,62 +358,103 @@ def scan_mcap(data: bytes, verify_crc: bool = True, skip_topics: Collection[str]
             scan.damage.append(_torn(data, op, pos, body, n))
             break
         content = view[body:end]
+        if scan.data_end:
+            scan.summary.records.append((pos, op, end - pos))
         try:
             if op != Opcode.MESSAGE_INDEX:
                 current = None  # message indexes belong to the chunk right before them
-            if op == Opcode.CHUNK:
-                current = _chunk(content, pos)
-                chunks.append(current)
-                segments.append((pos, current.payload, True))
-            elif op == Opcode.MESSAGE_INDEX:
-                if current is not None:
-                    channel, count = INDEX_HEAD.unpack_from(content, 0)
-                    if count % 16 or 6 + count > length:
-                        raise ValueError(f"{count} bytes of entries in a {length}-byte record")
-                    current.indexes.append((channel, body + 6, count // 16))
-            elif op == Opcode.MESSAGE:
-                segments.append((pos, view[pos:end], False))
-            elif op == Opcode.SCHEMA:
-                schema = _parse(Schema.read, content)
-                scan.schemas[schema.id] = schema
-            elif op == Opcode.CHANNEL:
-                channel_record = _parse(Channel.read, content)
-                scan.channels[channel_record.id] = channel_record
-            elif op == Opcode.METADATA:
-                scan.metadata.append(_parse(Metadata.read, content))
-            elif op == Opcode.ATTACHMENT:
-                scan.attachments.append(_attachment(content, pos))
-            elif op == Opcode.HEADER:
-                scan.header = _parse(Header.read, content)
-            elif op == Opcode.STATISTICS:
-                scan.statistics = _parse(Statistics.read, content)
-            elif op == Opcode.DATA_END:
-                scan.data_end = True
-            elif op == Opcode.FOOTER:
-                scan.footer = True
+            if op == Opcode.FOOTER:
+                _footer(scan, view, pos, content)
                 if data[end : end + len(MAGIC)] != MAGIC:
                     scan.damage.append(
                         Damage("truncated", end, "closing MCAP magic missing", n - end)
                     )
-                pos = n
-                continue
+                break
+            _record(scan, view, op, pos, end, content, segments)
+            if op == Opcode.CHUNK:
+                current = scan.chunks[-1]
+            elif op == Opcode.MESSAGE_INDEX and current is not None:
+                channel, count = INDEX_HEAD.unpack_from(content, 0)
+                if count % 16 or 6 + count > length:
+                    raise ValueError(f"{count} bytes of entries in a {length}-byte record")
+                current.indexes.append((channel, body + 6, count // 16))
+                current.index_records[channel] = pos
+                current.index_length += end - pos
         except Exception as error:  # mcap parsers raise EndOfFile, struct.error, ValueError
             scan.damage.append(
                 Damage(
                     "bad_record",
                     pos,
-                    f"unreadable {_name(op)} record: {type(error).__name__}: {error}",
+                    f"unreadable {record_name(op)} record: {type(error).__name__}: {error}",
                     length + RECORD.size,
                 )
             )
         pos = end
-    scan.chunk_count = len(chunks)
-    skip = {i for i, channel in scan.channels.items() if channel.topic in skip_topics}
-    _collect_messages(scan, data, segments, {c.offset: c for c in chunks}, verify_crc, skip)
+    channels = scan.all_channels()
+    skip = {i for i, channel in channels.items() if channel.topic in skip_topics}
+    chunks = {c.offset: c for c in scan.chunks}
+    _collect_messages(scan, data, segments, chunks, verify_crc, skip)
     return scan
 
 
-def _name(op: int) -> str:
+_SUMMARY_RECORDS = {
+    Opcode.STATISTICS: (Statistics, "statistics"),
+    Opcode.CHUNK_INDEX: (ChunkIndex, "chunk_indexes"),
+    Opcode.ATTACHMENT_INDEX: (AttachmentIndex, "attachment_indexes"),
+    Opcode.METADATA_INDEX: (MetadataIndex, "metadata_indexes"),
+    Opcode.SUMMARY_OFFSET: (SummaryOffset, "offsets"),
+}
+
+
+def _record(scan: Scan, view: memoryview, op: int, pos: int, end: int, content: memoryview,
+            segments: list) -> None:
+    """Take one top-level record (other than a footer or a message index) into the scan."""
+    if op == Opcode.CHUNK:
+        chunk = _chunk(content, pos, end - pos)
+        scan.chunks.append(chunk)
+        segments.append((pos, chunk.payload, True))
+    elif op == Opcode.MESSAGE:
+        segments.append((pos, view[pos:end], False))
+    elif op in (Opcode.SCHEMA, Opcode.CHANNEL):
+        record = _parse(Schema.read if op == Opcode.SCHEMA else Channel.read, content)
+        owner = scan.summary if scan.data_end else scan
+        (owner.schemas if op == Opcode.SCHEMA else owner.channels)[record.id] = record
+    elif op in _SUMMARY_RECORDS:
+        kind, name = _SUMMARY_RECORDS[op]
+        record = _parse(kind.read, content)
+        if name == "statistics":
+            scan.summary.statistics = record
+        else:
+            getattr(scan.summary, name).append(record)
+    elif op == Opcode.METADATA:
+        scan.metadata.append(_parse(Metadata.read, content))
+        scan.metadata_records.append((pos, end - pos))
+    elif op == Opcode.ATTACHMENT:
+        scan.attachments.append(_attachment(content, pos))
+        scan.attachment_records.append((pos, end - pos))
+    elif op == Opcode.HEADER:
+        scan.header = _parse(Header.read, content)
+    elif op == Opcode.DATA_END:
+        scan.data_end = True
+        (scan.data_crc,) = struct.unpack_from("<I", content, 0)
+        if scan.data_crc:
+            scan.computed_data_crc = zlib.crc32(view[:pos])
+
+
+def _footer(scan: Scan, view: memoryview, pos: int, content: memoryview) -> None:
+    """Take the footer, and compute the CRC of the summary section it covers."""
+    footer = _parse(Footer.read, content)
+    scan.footer = True
+    summary = scan.summary
+    summary.start, summary.offset_start = footer.summary_start, footer.summary_offset_start
+    summary.crc = footer.summary_crc
+    if footer.summary_start and footer.summary_start <= pos:
+        covered = view[footer.summary_start : pos + RECORD.size + 16]
+        summary.computed_crc = zlib.crc32(covered)
+
+
+def record_name(op: int) -> str:
+    """Return the name of a record's opcode (``chunk``, ``unknown (opcode 0x42)``)."""
     try:
         return Opcode(op).name.lower()
     except ValueError:
@@ -311,14 +469,14 @@ def _torn(data: bytes, op: int, pos: int, body: int, n: int) -> Damage:
     return Damage(
         "truncated",
         pos,
-        f"file ends inside a {_name(op)} record ({length} bytes claimed, {n - body} left: "
+        f"file ends inside a {record_name(op)} record ({length} bytes claimed, {n - body} left: "
         "torn by a crash, or a corrupt length)",
         n - pos,
         span,
     )
 
 
-def _chunk(content: memoryview, offset: int) -> _Chunk:
+def _chunk(content: memoryview, offset: int, length: int) -> ChunkRecord:
     start, end, size, crc, name_length = CHUNK_HEAD.unpack_from(content, 0)
     at = CHUNK_HEAD.size
     compression = bytes(content[at : at + name_length]).decode()
@@ -327,7 +485,8 @@ def _chunk(content: memoryview, offset: int) -> _Chunk:
     at += 8
     if at + records_length > len(content):
         raise ValueError(f"records length {records_length} exceeds the chunk record")
-    return _Chunk(offset, start, end, size, crc, compression, content[at : at + records_length])
+    return ChunkRecord(offset, length, start, end, size, crc, compression,
+                       content[at : at + records_length])
 
 
 def _attachment(content: memoryview, offset: int) -> Attachment:
@@ -338,7 +497,7 @@ def _attachment(content: memoryview, offset: int) -> Attachment:
     return attachment
 
 
-def _decompress(chunk: _Chunk, verify_crc: bool, zstd: zstandard.ZstdDecompressor) -> bytes:
+def _decompress(chunk: ChunkRecord, verify_crc: bool, zstd: zstandard.ZstdDecompressor) -> bytes:
     if chunk.compression == "zstd":
         records = zstd.decompress(chunk.payload, max_output_size=chunk.size)
     elif chunk.compression == "lz4":
@@ -356,7 +515,7 @@ def _decompress(chunk: _Chunk, verify_crc: bool, zstd: zstandard.ZstdDecompresso
     return records
 
 
-def _collect_messages(scan: Scan, data: bytes, segments: list, chunks: dict[int, _Chunk],
+def _collect_messages(scan: Scan, data: bytes, segments: list, chunks: dict[int, ChunkRecord],
                       verify_crc: bool, skip: set[int]):
     """Decompress each segment, then locate the message records of all of them.
 
@@ -366,12 +525,15 @@ def _collect_messages(scan: Scan, data: bytes, segments: list, chunks: dict[int,
     """
     buffers: list[bytes] = []
     found: list[np.ndarray] = []  # rows: channel, sequence, log time, segment, start, stop
-    indexed: list[tuple[int, _Chunk]] = []  # (segment number, chunk)
+    indexed: list[tuple[int, ChunkRecord]] = []  # (segment number, chunk)
     zstd = zstandard.ZstdDecompressor()  # one per scan: not to be shared between threads
     for number, (offset, records, chunked) in enumerate(segments):
         chunk = chunks.get(offset) if chunked else None
         if chunk is not None and chunk.indexes and skip.issuperset(c for c, _, _ in chunk.indexes):
-            scan.unread_channels.update(c for c, _, n in chunk.indexes if n)
+            for channel, _, count in chunk.indexes:
+                if count:
+                    scan.unread_counts[channel] = scan.unread_counts.get(channel, 0) + count
+            scan.unread_chunks.append(chunk)
             buffers.append(b"")
             continue
         if chunk is not None:
@@ -412,16 +574,14 @@ def _collect_messages(scan: Scan, data: bytes, segments: list, chunks: dict[int,
         )
 
 
-def _indexed(scan: Scan, data: bytes, segments: Segments, indexed: list[tuple[int, _Chunk]]):
+def _indexed(scan: Scan, data: bytes, segments: Segments,
+             indexed: list[tuple[int, ChunkRecord]]):
     """Locate the messages of the ``indexed`` chunks with their message indexes.
 
     Returns the located rows (channel, sequence, log time, segment, start, stop; in file
     order) and the rows found by walking: chunks whose index does not match them (reported as
     ``bad_index``), and byte ranges between indexed messages (schemas, channels, ...).
-    numba is imported here, on first use, so that writing a recording does not load it.
     """
-    from ratings.recording._index import gather_entries, locate_messages
-
     if not indexed:
         return np.empty((0, 6), np.int64), []
     arena, offsets = segments.arena()
@@ -429,27 +589,21 @@ def _indexed(scan: Scan, data: bytes, segments: Segments, indexed: list[tuple[in
     sizes = np.array([len(segments[number]) for number in numbers.tolist()], np.int64)
     records = np.array([r for _, chunk in indexed for r in chunk.indexes], np.int64)
     counts = records[:, 2]
-    offset, log = np.empty((2, int(counts.sum())), np.int64)
-    gather_entries(np.frombuffer(data, np.uint8), records[:, 1], counts, offset, log)
-    channel = np.repeat(records[:, 0], counts)
-    records_per_chunk = np.array([len(chunk.indexes) for _, chunk in indexed], np.int64)
-    per_chunk = np.add.reduceat(counts, np.cumsum(records_per_chunk) - records_per_chunk)
-    first = np.r_[0, np.cumsum(per_chunk)]
-    rows = np.empty((len(offset), 6), np.int64)
-    bad = np.zeros(len(indexed), bool)
-    holes = np.empty((len(offset) + len(indexed), 3), np.int64)
-    n_holes = locate_messages(arena, offsets[numbers], sizes, numbers, first, offset, channel,
-                              log, rows, bad, holes)
+    offset, log = index_entries(np.frombuffer(data, np.uint8), records[:, 1], counts)
+    per_chunk = [len(chunk.indexes) for _, chunk in indexed]
+    chunk_of_record = np.repeat(np.arange(len(indexed), dtype=np.int64), per_chunk)
+    located = locate_messages(arena, offsets[numbers], sizes, np.repeat(chunk_of_record, counts),
+                              offset, np.repeat(records[:, 0], counts), log)
+    rows = located.rows
+    rows[:, 3] = numbers[rows[:, 3]]
     walked = []
-    if bad.any():
-        rows = rows[~np.repeat(bad, per_chunk)]
-    for j in np.flatnonzero(bad).tolist():
+    for j in np.flatnonzero(located.bad).tolist():
         number, chunk = indexed[j]
         scan.damage.append(Damage("bad_index", chunk.offset,
                                   "message index does not match the chunk; chunk walked"))
         walked.append(_numbered(_walk(scan, segments[number], 0, int(sizes[j]), chunk.offset),
                                 number))
-    for j, a, b in holes[:n_holes].tolist():
+    for j, a, b in located.holes.tolist():
         number, chunk = indexed[j]
         walked.append(_numbered(_walk(scan, segments[number], a, b, chunk.offset), number))
     return rows, walked
@@ -476,7 +630,8 @@ def _walk(scan: Scan, blob: bytes, start: int, stop: int, file_offset: int) -> n
         if end > stop:
             scan.damage.append(
                 Damage(
-                    "bad_record", file_offset, f"{_name(op)} record overruns its chunk", stop - pos
+                    "bad_record", file_offset, f"{record_name(op)} record overruns its chunk",
+                    stop - pos,
                 )
             )
             break
@@ -496,7 +651,7 @@ def _walk(scan: Scan, blob: bytes, start: int, stop: int, file_offset: int) -> n
                 Damage(
                     "bad_record",
                     file_offset,
-                    f"unreadable {_name(op)} record in a chunk: {error}",
+                    f"unreadable {record_name(op)} record in a chunk: {error}",
                     end - pos,
                 )
             )

@@ -1,14 +1,19 @@
 """Read trial recordings into pandas DataFrames, check them, and recover damaged files.
 
 ``read_recording(path)`` returns a :class:`Recording`: one DataFrame per topic, the trial
-metadata, the attachments, and a list of :class:`Problem` s. Every message is checked against
-its topic's schema (:mod:`ratings.recording._decode`; with ``full_validation=True`` additionally
-with the JSON Schema stored in the file, via fastjsonschema), time stamps are checked (``log_time``
-equals ``t``, time never runs backwards), and so are gaps in 100 Hz topics, record numbers
-(MCAP sequence) and the knob's sample numbers, the knob calibration, and section-rating
-correction chains. A crashed or truncated file gives every message up to the last complete
-chunk plus a problem and a :class:`RecoveredRecordingWarning` saying how much was lost; only a
-file with nothing recoverable raises (:class:`~ratings.exceptions.RecordingFormatError`).
+metadata, the attachments, and a list of :class:`Problem` s. Both format versions are read
+(docs/recording.md), each channel by its message encoding: CDR messages of the fixed-layout
+topics (format 2) by their layout (:mod:`ratings.recording.cdr`: size, header, finite numbers,
+bounds, flags), JSON messages (every topic of format 1, the others of format 2) against their
+topic's schema (:mod:`ratings.recording._decode`; with ``full_validation=True`` additionally
+with the JSON Schema stored in the file, via fastjsonschema). Time stamps are checked
+(``log_time`` equals ``t``, time never runs backwards), and so are gaps in 100 Hz topics,
+record numbers (MCAP sequence) and the knob's sample numbers, the knob calibration,
+section-rating correction chains, and the summary section against the file
+(:mod:`ratings.recording._summary`). A crashed or truncated file gives every message up to the
+last complete chunk plus a problem and a :class:`RecoveredRecordingWarning` saying how much was
+lost; only a file with nothing recoverable raises
+(:class:`~ratings.exceptions.RecordingFormatError`).
 
 DataFrame convention
 --------------------
@@ -36,7 +41,8 @@ from typing import Any
 
 import numpy as np
 import pandas as pd
-from mcap.records import Channel
+from mcap.records import Channel, Schema
+from mcap.well_known import MessageEncoding, SchemaEncoding
 
 from mca_runtime.process_tuning import frozen_gc
 from ratings.exceptions import (
@@ -51,13 +57,14 @@ from ratings.recording._checks import (
     check_knob,
     check_records,
     check_sections,
-    check_summary,
     check_times,
     validate_fully,
 )
 from ratings.recording._decode import DecodedTopic, decode_topic
 from ratings.recording._handover import discard_unpacked, run_packed, unpack
-from ratings.recording._scan import Scan, scan_mcap
+from ratings.recording._scan import ChannelMessages, Scan, scan_mcap
+from ratings.recording._summary import check_summary
+from ratings.recording.cdr import cdr_layout
 from ratings.recording.metadata import TRIAL_RECORD, Attachment, TrialMetadata
 from ratings.recording.topics import CONTINUOUS, SECTION, TOPICS, Topic
 from ratings.recording.trial_recording import Loss, Recording, RecoveredRecordingWarning, TopicStats
@@ -170,6 +177,7 @@ def _read(
         other_topics=other,
         stats=stats,
         chunks=scan.chunk_count,
+        format_version=_format_version(scan),
     )
 
 
@@ -218,19 +226,35 @@ class _TopicResult:
     problems: ProblemLog
 
 
+def _format_version(scan: Scan) -> str | None:
+    """Return the ``format_version`` of the (last) ``trial`` record, None without one."""
+    records = [m for m in scan.metadata if m.name == TRIAL_RECORD]
+    return records[-1].metadata.get("format_version") if records else None
+
+
+def _encoding(topic: Topic, format_version: str | None) -> str:
+    """Return the message encoding of a topic's messages in a format version of cuelab's."""
+    cdr = topic.fixed_layout and format_version not in (None, "1")
+    return MessageEncoding.CDR if cdr else MessageEncoding.JSON
+
+
 def _channels(scan: Scan, problems: ProblemLog) -> dict[int, Channel]:
     """Return the channels, with lost channel records of cuelab files reconstructed."""
-    channels = dict(scan.channels)
+    channels = scan.all_channels()
     unknown = sorted(set(scan.messages) - set(channels))
     library = scan.header.library if scan.header else ""
     if unknown and library.startswith("cuelab"):
         names = list(TOPICS)
+        version = _format_version(scan)
         for channel_id in unknown:
             if 1 <= channel_id <= len(names):
-                channels[channel_id] = Channel(channel_id, names[channel_id - 1], "json", {}, 0)
+                topic = TOPICS[names[channel_id - 1]]
+                channels[channel_id] = Channel(channel_id, topic.name,
+                                               _encoding(topic, version), {}, 0)
         problems.add(
             "channel",
-            "channel records lost; channel ids mapped to cuelab's fixed topic order (format 1)",
+            f"channel records lost; channel ids mapped to cuelab's fixed topic order (format "
+            f"{version or 1})",
         )
     return channels
 
@@ -281,18 +305,16 @@ def _topic(
     """Decode and check the messages of one channel; its problems in a log of their own."""
     problems = ProblemLog(path)
     messages = scan.messages.get(channel_id)
-    schema = scan.schemas.get(channel.schema_id)
-    if schema is not None and schema.name != topic.schema_name:
-        problems.add(
-            "channel", f"schema {schema.name!r}, expected {topic.schema_name!r}", topic.name
-        )
-    if messages is None:
+    schema = scan.schema(channel.schema_id)
+    decodable = _check_channel(scan, channel, schema, topic, problems)
+    if messages is None or not decodable:
         empty = _frame(topic, DecodedTopic({}, np.zeros(0, np.int64)), [])
-        return _TopicResult(empty, TopicStats(), problems)
-    decoded = decode_topic(topic, messages.payloads())
+        n = len(messages) if messages is not None else 0
+        return _TopicResult(empty, TopicStats(n, n), problems)
+    decoded = _decode(topic, channel, messages)
     for position, reason in decoded.errors:
         problems.add("schema", reason, topic.name, int(messages.sequence[position]))
-    if full_validation and schema is not None:
+    if full_validation and schema is not None and channel.message_encoding == "json":
         validate_fully(topic, schema, messages, problems)
     record = messages.sequence[decoded.rows]
     frame = _frame(topic, decoded, record)
@@ -303,6 +325,47 @@ def _topic(
     if topic is SECTION:
         check_sections(frame, problems)
     return _TopicResult(frame, TopicStats(len(messages), len(decoded.errors), *gaps), problems)
+
+
+def _check_channel(scan: Scan, channel: Channel, schema: Schema | None, topic: Topic,
+                   problems: ProblemLog) -> bool:
+    """Check a channel's encoding and schema against the format; whether it can be decoded.
+
+    JSON messages are decoded with the topic's fields whatever their schema's name; CDR
+    messages only where the stored ros2msg definition has the format's layout.
+    """
+    encoding = channel.message_encoding
+    version = _format_version(scan)
+    if encoding not in (MessageEncoding.JSON, MessageEncoding.CDR) or (
+            encoding == MessageEncoding.CDR and not topic.fixed_layout):
+        problems.add("channel", f"message encoding {encoding!r} is not one the format uses "
+                     f"for {topic.name} ({_encoding(topic, '2')!r}); messages not decoded",
+                     topic.name)
+        return False
+    if encoding != _encoding(topic, version):
+        problems.add("channel", f"message encoding {encoding!r}; format {version or 1} writes "
+                     f"{topic.name} as {_encoding(topic, version)!r}", topic.name)
+    if encoding == MessageEncoding.JSON:
+        if schema is not None and schema.name != topic.schema_name:
+            problems.add(
+                "channel", f"schema {schema.name!r}, expected {topic.schema_name!r}", topic.name
+            )
+        return True
+    layout = cdr_layout(topic)
+    if schema is not None and not (schema.encoding == SchemaEncoding.ROS2
+                                   and schema.name == layout.schema_name
+                                   and layout.matches(schema.data)):
+        problems.add("channel", f"schema {schema.name!r} ({schema.encoding}) is not format 2's "
+                     f"{layout.schema_name} layout; messages not decoded", topic.name)
+        return False
+    return True
+
+
+def _decode(topic: Topic, channel: Channel, messages: ChannelMessages) -> DecodedTopic:
+    payloads = messages.payloads()
+    if channel.message_encoding == MessageEncoding.CDR:
+        return cdr_layout(topic).decode(*payloads.located())
+    return decode_topic(topic, payloads)
 
 
 def _frame(topic: Topic, decoded: DecodedTopic, record: Any) -> pd.DataFrame:

@@ -11,11 +11,14 @@ ratings (entered by hand, irreplaceable) are made durable immediately. The file 
 final name — a partial file is recoverable where it is expected — and an existing file is
 never overwritten.
 
+The file is format 2 (:data:`FORMAT_VERSION`, docs/recording.md): the topics of fixed layout
+as CDR messages with ros2msg schemas (:mod:`ratings.recording.cdr`), the others as JSON with
+JSON Schemas; every message is checked against its topic's fields before it is written.
 The 100 Hz topics can also be written a block of samples at a time from arrays
 (:meth:`Recorder.write_block`, :mod:`ratings.recording.samples`): the block is checked against the
-schema and encoded in a few numpy and msgspec calls — or, for a drive whose messages were
-encoded beforehand (:class:`ratings.recording.samples.EncodedSamples`), taken from them after a
-bit-for- bit comparison of the values — and added to the chunk as runs of messages
+schema and encoded in a few numpy calls — or, for a drive whose messages were encoded
+beforehand (:class:`ratings.recording.samples.EncodedSamples`), taken from them after a
+bit-for-bit comparison of the values — and added to the chunk as runs of messages
 (:class:`ratings.recording._writer.McapWriter`). Either way the file holds the same messages as
 writing them one by one.
 
@@ -51,6 +54,7 @@ from ratings.exceptions import (
 )
 from ratings.recording._decode import check_message
 from ratings.recording._writer import McapWriter
+from ratings.recording.cdr import cdr_layout
 from ratings.recording.messages import event_message
 from ratings.recording.metadata import TRIAL_RECORD, Attachment, TrialMetadata, software_version
 from ratings.recording.samples import EncodedSamples, sample_layout
@@ -70,8 +74,9 @@ from ratings.scale import KnobCalibration
 
 __all__ = ["FORMAT_VERSION", "Recorder", "fsync_directory"]
 
-FORMAT_VERSION = "1"
-"""Version of the recording format, stored as ``format_version`` in the ``trial`` record."""
+FORMAT_VERSION = "2"
+"""Version of the recording format written, stored as ``format_version`` in the ``trial``
+record (1: every topic JSON; 2: the fixed-layout topics CDR)."""
 
 _DURABLE_AT_ONCE = frozenset({POSTHOC.name, SECTION.name})
 _CHUNK_SIZE_LIMIT = 4 << 20  # [bytes] safety bound; 1 s of all topics is ~0.2 MB
@@ -212,13 +217,17 @@ class Recorder:
         sink = _Sink(self._stream, self.chunk_seconds)
         sink.writer.start(profile="", library=f"{software_version()} (mcap-python {mcap_version})")
         for topic in TOPICS.values():
-            schema = json_schema(topic)
-            schema_id = sink.writer.register_schema(
-                topic.schema_name, SchemaEncoding.JSONSchema, _json_bytes(schema),
-                chunk_group=topic.chunk_group,
-            )
+            if topic.fixed_layout:
+                layout = cdr_layout(topic)
+                schema = (layout.schema_name, SchemaEncoding.ROS2, layout.schema_text.encode())
+                encoding = MessageEncoding.CDR
+            else:
+                schema = (topic.schema_name, SchemaEncoding.JSONSchema,
+                          _json_bytes(json_schema(topic)))
+                encoding = MessageEncoding.JSON
+            schema_id = sink.writer.register_schema(*schema, chunk_group=topic.chunk_group)
             self._channels[topic.name] = sink.writer.register_channel(
-                topic.name, MessageEncoding.JSON, schema_id, self._channel_metadata(topic),
+                topic.name, encoding, schema_id, self._channel_metadata(topic),
                 chunk_group=topic.chunk_group,
             )
         sink.writer.add_metadata(
@@ -306,16 +315,10 @@ class Recorder:
         topic = _topic(topic)
         if self._sink is None or self._finished:
             raise RecordingError(f"{self.path}: recorder is not running (start() it first)")
-        data = encode_message(topic, message)
-        reason = check_message(topic, data)
-        if reason is not None:
-            where = next(nonfinite_paths(message), None)
-            if where is not None:
-                reason = (
-                    f"field {where} is not finite; NaN/Infinity are allowed only in the knob's "
-                    "raw value, diagnostics and event details"
-                )
-            raise MessageError(f"{topic.name}: {reason}")
+        if topic.fixed_layout:
+            data = cdr_layout(topic).encode_message(message)
+        else:
+            data = _json_message(topic, message)
         t = float(message["t"])
         record = self.counts[topic.name]
         item = (self._channels[topic.name], t_to_ns(t), data, record)
@@ -337,7 +340,7 @@ class Recorder:
         """Write n consecutive samples of one or more 100 Hz topics from arrays.
 
         The same messages as n :meth:`write` calls per topic (record numbers, log times,
-        JSON text), split into the chunks of their seconds.
+        message bytes), split into the chunks of their seconds.
 
         Parameters
         ----------
@@ -465,6 +468,27 @@ def _topic(topic: str | Topic) -> Topic:
         raise MessageError(
             f"unknown topic {topic!r}; expected one of {', '.join(TOPICS)}"
         ) from None
+
+
+def _json_message(topic: Topic, message: Mapping[str, Any]) -> bytes:
+    """Encode a message of a JSON topic and check it (``_decode.check_message``).
+
+    Raises
+    ------
+    MessageError
+        The message does not match the topic's schema (names the field).
+    """
+    data = encode_message(topic, message)
+    reason = check_message(topic, data)
+    if reason is not None:
+        where = next(nonfinite_paths(message), None)
+        if where is not None:
+            reason = (
+                f"field {where} is not finite; NaN/Infinity are allowed only in the knob's "
+                "raw value, diagnostics and event details"
+            )
+        raise MessageError(f"{topic.name}: {reason}")
+    return data
 
 
 def _json_bytes(value: Any) -> bytes:

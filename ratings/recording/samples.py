@@ -1,20 +1,19 @@
-"""Sampled topics a block at a time: arrays in, validated JSON messages out.
+"""Sampled topics a block at a time: arrays in, validated CDR messages out.
 
-The 100 Hz topics without free-form fields (``/vehicle/motion``, ``/sim/command``,
-``/sim/cues``, ``/sim/actuators``, ``/rating/continuous``) can be written n samples at a time
+The 100 Hz topics of fixed layout (``/vehicle/motion``, ``/sim/command``, ``/sim/cues``,
+``/sim/actuators``, ``/rating/continuous``) can be written n samples at a time
 (:meth:`ratings.recording.recorder.Recorder.write_block`). Their :class:`SampleLayout`, generated
 from the topic's :class:`~ratings.recording.topics.Field` declarations like the schema, flattens
 the leaf fields into the columns of a float64 matrix (n, m), in field order: ``t``, then e.g. ``f``
 (3 columns), ``omega``, …; integers and booleans as their float value; a nullable number's
-``null`` as NaN; the knob's ``raw`` as its float (non-finite values spelled ``"NaN"``, …,
-as in the per-message path — ``None`` cannot be given in a block).
+missing value as NaN; the knob's ``raw`` as its float (NaN and ±Inf are device values: a
+missing ``raw``, ``None``, cannot be given in a block).
 
 :meth:`SampleLayout.check` applies the schema to the matrix (finite numbers, bounds,
 integral integers) and names the first bad sample and field; :meth:`SampleLayout.encode`
-formats every number of the block in one ``msgspec`` call — the same shortest round-trip
-text as :func:`ratings.recording.topics.encode_message` gives one message, byte for byte
-(``tests/ratings/recording/test_samples.py``) — and puts them into the messages with one ``bytes
-%``.
+writes the block as format 2's CDR messages (:meth:`ratings.recording.cdr.CdrLayout.encode_rows`)
+— the same bytes as :meth:`~ratings.recording.cdr.CdrLayout.encode_message` gives each message
+(``tests/ratings/recording/test_samples.py``).
 
 :class:`EncodedSamples` holds the messages of a whole drive encoded once (the precomputed
 motion of an open-loop condition); :meth:`EncodedSamples.take` hands out a block of them
@@ -28,21 +27,17 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from functools import cache
 
-import msgspec
 import numpy as np
 from numpy.typing import ArrayLike
 
 from ratings.exceptions import MessageError
-from ratings.recording.topics import ACTUATORS, COMMAND, CONTINUOUS, CUES, VEHICLE, Field, Topic
+from ratings.recording.cdr import cdr_layout
+from ratings.recording.topics import TOPICS, Field, Topic
 
 __all__ = ["SAMPLED_TOPICS", "EncodedSamples", "SampleLayout", "sample_layout"]
 
-SAMPLED_TOPICS = (VEHICLE, COMMAND, CUES, ACTUATORS, CONTINUOUS)
-"""The topics that can be written a block at a time."""
-
-_ENCODER = msgspec.json.Encoder()
-_PIECE = 2048  # messages formatted per bytes-% call (bounds the temporary format string)
-_SPELLED = {np.inf: "Infinity", -np.inf: "-Infinity"}
+SAMPLED_TOPICS = tuple(topic for topic in TOPICS.values() if topic.fixed_layout)
+"""The topics that can be written a block at a time (those of fixed layout)."""
 
 
 @dataclass(frozen=True)
@@ -58,7 +53,7 @@ class _Leaf:
 
 
 class SampleLayout:
-    """The columns of one sampled topic and its message template (see the module docstring).
+    """The columns of one sampled topic as a float64 matrix (see the module docstring).
 
     Parameters
     ----------
@@ -69,30 +64,17 @@ class SampleLayout:
     def __init__(self, topic: Topic) -> None:
         self.topic = topic
         self.leaves: list[_Leaf] = []
-        template = self._template(topic.fields, "")
-        self.template = template.encode()
+        self._add_leaves(topic.fields, "")
         self.width = sum(max(leaf.width, 1) for leaf in self.leaves)
-        self._fixed = len(self.template) - 2 * self.width
-        kinds = {leaf.field.kind for leaf in self.leaves}
-        self._floats_only = kinds <= {"number", "vector"} and not any(
-            leaf.field.nullable for leaf in self.leaves)
 
-    def _template(self, fields: tuple[Field, ...], prefix: str) -> str:
-        parts = []
+    def _add_leaves(self, fields: tuple[Field, ...], prefix: str) -> None:
         for leaf in fields:
             if leaf.kind == "object":
-                inner = self._template(leaf.fields, f"{prefix}{leaf.name}.")
-                parts.append(f'"{leaf.name}":{inner}')
+                self._add_leaves(leaf.fields, f"{prefix}{leaf.name}.")
                 continue
-            if leaf.kind not in ("number", "integer", "boolean", "vector", "raw"):
-                raise MessageError(f"{self.topic.name}: field {prefix}{leaf.name} ({leaf.kind}) "
-                                   "cannot be written a block at a time")
             width = len(leaf.components) if leaf.kind == "vector" else 0
-            self.leaves.append(_Leaf(prefix + leaf.name, leaf, sum(
-                max(x.width, 1) for x in self.leaves), width))
-            value = "[" + ",".join(["%s"] * width) + "]" if width else "%s"
-            parts.append(f'"{leaf.name}":{value}')
-        return "{" + ",".join(parts) + "}"
+            start = sum(max(x.width, 1) for x in self.leaves)
+            self.leaves.append(_Leaf(prefix + leaf.name, leaf, start, width))
 
     @property
     def paths(self) -> tuple[str, ...]:
@@ -166,49 +148,16 @@ class SampleLayout:
                            f"{float(values[row, leaf.start + column])!r} {why}")
 
     def encode(self, values: np.ndarray) -> tuple[bytes, np.ndarray]:
-        """Encode a checked block; return the joined messages and each one's end offset.
+        """Encode a checked block as CDR messages; return them joined and each one's end offset.
 
         Returns
         -------
         payloads : bytes
-            The n JSON messages, concatenated.
+            The n messages, concatenated.
         ends : numpy.ndarray
             Shape (n,), int64: end offset of message i in ``payloads``.
         """
-        blobs, ends, offset = [], [], 0
-        for start in range(0, values.shape[0], _PIECE):
-            blob, piece_ends = self._encode_piece(values[start:start + _PIECE])
-            blobs.append(blob)
-            ends.append(piece_ends + offset)
-            offset += len(blob)
-        if not blobs:
-            return b"", np.zeros(0, np.int64)
-        return b"".join(blobs), np.concatenate(ends)
-
-    def _encode_piece(self, values: np.ndarray) -> tuple[bytes, np.ndarray]:
-        n = values.shape[0]
-        if self._floats_only:
-            scalars = values.ravel().tolist()
-        else:
-            objects = np.empty(values.shape, object)
-            for leaf in self.leaves:
-                block = values[:, leaf.start:leaf.stop]
-                kind = leaf.field.kind
-                if kind == "integer":
-                    block = block.astype(np.int64)
-                elif kind == "boolean":
-                    block = block.astype(bool)
-                objects[:, leaf.start:leaf.stop] = block
-                if kind == "raw":  # non-finite device values are spelled, as encode_message
-                    column = objects[:, leaf.start]
-                    column[np.isnan(block[:, 0])] = "NaN"
-                    for value, text in _SPELLED.items():
-                        column[block[:, 0] == value] = text
-            scalars = objects.ravel().tolist()
-        numbers = _ENCODER.encode(scalars)[1:-1].split(b",")
-        payloads = (self.template * n) % tuple(numbers)
-        lengths = np.fromiter(map(len, numbers), np.int64, len(numbers))
-        return payloads, np.cumsum(lengths.reshape(n, -1).sum(axis=1) + self._fixed)
+        return cdr_layout(self.topic).encode_rows(values)
 
 
 @cache

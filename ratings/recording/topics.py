@@ -1,9 +1,15 @@
 """The trial recording format: topics, their fields and JSON Schemas, and message builders.
 
-One MCAP file per trial (DESIGN.md "Recording format"). Every message is a JSON object
-(message encoding ``json``) on one of the :data:`TOPICS`, with a JSON Schema (schema encoding
-``jsonschema``, draft-07) whose name is the topic's ``schema_name`` (``cuelab.*``, so Foxglove
-opens the files unchanged and never mistakes them for its own ``foxglove.*`` schemas).
+One MCAP file per trial (DESIGN.md "Recording format", docs/recording.md). Every topic's
+messages are described once here, by :class:`Field` declarations, from which the encodings of
+both format versions are generated:
+
+* format 1: every message a JSON object (message encoding ``json``) with a JSON Schema
+  (schema encoding ``jsonschema``, draft-07) named by the topic's ``schema_name``
+  (``cuelab.*``, so that Foxglove never mistakes them for its own ``foxglove.*`` schemas);
+* format 2 (written today): the topics of fixed layout (:attr:`Topic.fixed_layout`: the 100 Hz
+  vehicle motion, command, cues, actuators and knob) as CDR messages with a ``ros2msg``
+  schema (:mod:`ratings.recording.cdr`), the other topics JSON as in format 1.
 
 Conventions
 -----------
@@ -16,10 +22,12 @@ Conventions
   brackets (``[m/s^2]``); vectors list their components.
 * Every object has ``additionalProperties: false`` and all fields required, except
   ``/mca/diagnostics`` (extra scalar fields allowed) and the free ``detail`` of events.
-* JSON has no NaN: physical fields must be finite (the recorder refuses anything else). Where
-  a non-finite value is real data — the knob's ``raw`` device value, diagnostics, event
-  details — it is written as one of the strings :data:`NONFINITE_SPELLINGS`
-  (``"NaN"``, ``"Infinity"``, ``"-Infinity"``) and read back as the float.
+* Physical fields must be finite (the recorder refuses anything else). Where a non-finite
+  value is real data — the knob's ``raw`` device value, diagnostics, event details — JSON
+  spells it as one of the strings :data:`NONFINITE_SPELLINGS` (``"NaN"``, ``"Infinity"``,
+  ``"-Infinity"``; JSON has no NaN) and it is read back as the float; CDR stores the float.
+* A missing value (a nullable number's or the knob's ``raw`` ``null``) is ``null`` in JSON
+  and, in CDR, a flag ``has_<field>`` = false next to the number (then NaN), never a 0.
 * DataFrame columns (``ratings.recording.reader``) are the leaf fields flattened: the JSON
   path joined with ``.``, vector components appended with ``_`` and the unit in brackets, e.g.
   ``f_x [m/s^2]``, ``tripod.pos_psi [rad]``, ``hexapod.length_4 [m]``, ``section``
@@ -57,6 +65,7 @@ __all__ = [
     "Field",
     "Topic",
     "encode_message",
+    "field_description",
     "json_schema",
     "nonfinite_paths",
     "nonfinite_to_json",
@@ -132,6 +141,9 @@ class Field:
         Members of an ``object`` field.
     required : bool
         The key must be present.
+    cdr_description : str
+        Format 2's wording of :attr:`description` where that speaks of JSON (``null``, the
+        non-finite spellings); "" where the description holds for both formats.
     """
 
     name: str
@@ -146,6 +158,7 @@ class Field:
     pattern: str | None = None
     fields: tuple[Field, ...] = ()
     required: bool = True
+    cdr_description: str = ""
 
     def unit_of(self, index: int) -> str:
         """Return the unit of vector component ``index``."""
@@ -197,6 +210,10 @@ class Topic:
         (vehicle motion, cues, ratings, events: what the analysis reads) or ``simulator``
         (command, actuators, diagnostics: 75 % of a trial's bytes), so that a reader of the
         trial topics decompresses only their chunks.
+    fixed_layout : bool
+        Every message has the same fields of fixed size (numbers, integers, booleans,
+        vectors, the knob's ``raw``): format 2 writes it as CDR (:mod:`ratings.recording.cdr`),
+        and it can be written a block of samples at a time (:mod:`ratings.recording.samples`).
     """
 
     name: str
@@ -206,6 +223,7 @@ class Topic:
     rate_hz: float | None = None
     extra_fields: bool = False
     chunk_group: str = "trial"
+    fixed_layout: bool = False
 
     @cached_property
     def columns(self) -> tuple[Column, ...]:
@@ -305,6 +323,7 @@ VEHICLE = Topic(
         ),
     ),
     rate_hz=100.0,
+    fixed_layout=True,
 )
 
 COMMAND = Topic(
@@ -320,6 +339,7 @@ COMMAND = Topic(
     ),
     rate_hz=100.0,
     chunk_group="simulator",
+    fixed_layout=True,
 )
 
 CUES = Topic(
@@ -332,6 +352,7 @@ CUES = Topic(
         _vector("omega", "Angular velocity of frame H relative to I, in H", _XYZ, "rad/s"),
     ),
     rate_hz=100.0,
+    fixed_layout=True,
 )
 
 ACTUATORS = Topic(
@@ -346,6 +367,7 @@ ACTUATORS = Topic(
     ),
     rate_hz=100.0,
     chunk_group="simulator",
+    fixed_layout=True,
 )
 
 CONTINUOUS = Topic(
@@ -363,12 +385,17 @@ CONTINUOUS = Topic(
             minimum=0.0,
             maximum=10.0,
             nullable=True,
+            cdr_description="Rating on the 0-10 scale (0 no incongruence, 10 large mismatch) "
+            "from raw by the knob calibration; missing when raw is missing, not finite or "
+            "outside the calibrated range (never clipped)",
         ),
         Field(
             "raw",
             "raw",
             "Device value as read, in device units; null if the device gave none; "
             "'NaN'/'Infinity'/'-Infinity' for non-finite device values",
+            cdr_description="Device value as read, in device units, NaN or Inf where the "
+            "device gave them; missing if the device gave none",
         ),
         Field(
             "seq",
@@ -379,6 +406,7 @@ CONTINUOUS = Topic(
         ),
     ),
     rate_hz=100.0,
+    fixed_layout=True,
 )
 
 POSTHOC = Topic(
@@ -476,17 +504,22 @@ _SCALAR_SCHEMA = {"type": ["number", "string", "boolean", "null"]}
 _NONFINITE_SCHEMA = {"enum": list(NONFINITE_SPELLINGS)}
 
 
-def _describe(field: Field) -> str:
+def field_description(field: Field, cdr: bool = False) -> str:
+    """Return a field's description with its unit(s) appended (JSON Schema, ros2msg comments).
+
+    ``cdr``: in format 2's wording (:attr:`Field.cdr_description`, where there is one).
+    """
+    description = (cdr and field.cdr_description) or field.description
     if field.kind == "vector":
         units = [field.unit_of(i) for i in range(len(field.components))]
         if len(set(units)) == 1:
-            return f"{field.description}; [{', '.join(field.components)}] [{units[0]}]"
+            return f"{description}; [{', '.join(field.components)}] [{units[0]}]"
         parts = ", ".join(f"{c} [{u}]" for c, u in zip(field.components, units, strict=True))
-        return f"{field.description}; [{parts}]"
+        return f"{description}; [{parts}]"
     if field.unit:
-        return f"{field.description} [{field.unit}]"
+        return f"{description} [{field.unit}]"
     dimensionless = field.kind in ("number", "integer")
-    return f"{field.description} [-]" if dimensionless else field.description
+    return f"{description} [-]" if dimensionless else description
 
 
 def _field_schema(field: Field) -> dict[str, Any]:
@@ -514,7 +547,7 @@ def _field_schema(field: Field) -> dict[str, Any]:
         schema = {"type": "object"}
     else:  # scalar
         schema = dict(_SCALAR_SCHEMA)
-    return {"description": _describe(field), **schema}
+    return {"description": field_description(field), **schema}
 
 
 def _object_schema(fields: tuple[Field, ...], extra: bool) -> dict[str, Any]:

@@ -117,6 +117,8 @@ class Recording:
         Message, invalid-message and gap counts per topic.
     chunks : int
         Chunks in the file (each holds at most 1 s of data).
+    format_version : str or None
+        ``format_version`` of the ``trial`` record (``"1"``, ``"2"``), None without one.
     """
 
     path: Path
@@ -130,6 +132,7 @@ class Recording:
     other_topics: Mapping[str, int]
     stats: Mapping[str, TopicStats]
     chunks: int
+    format_version: str | None = None
 
     def __getitem__(self, topic: str) -> pd.DataFrame:
         """Return the DataFrame of a topic (``rec["/sim/cues"]``)."""

@@ -1,9 +1,10 @@
 """Locating messages through the chunks' message indexes, and walking chunks they do not fit."""
 
+import io
 import struct
 
-import numpy as np
 import pytest
+from mcap.reader import make_reader
 
 from ratings.recording._scan import scan_mcap
 from tests.ratings.trial_data import record_trial, trial_messages
@@ -93,9 +94,17 @@ def test_a_message_missing_from_the_index_is_found_by_walking_the_gap(recorded, 
 
 
 def test_located_rows_point_at_the_message_data(recorded):
+    """Every located message is the official reader's, byte for byte, in file order."""
     scan = scan_mcap(recorded)
-    for messages in scan.messages.values():
-        for data in messages.data[:50]:
-            assert bytes(data).startswith(b"{") and bytes(data).endswith(b"}")
-    log = np.concatenate([m.log_time for m in scan.messages.values()])
-    assert (np.diff(np.sort(log)) >= 0).all()
+    official: dict[int, list] = {}
+    for _, channel, message in make_reader(io.BytesIO(recorded)).iter_messages(
+            log_time_order=False):
+        official.setdefault(channel.id, []).append((message.log_time, message.sequence,
+                                                    message.data))
+    assert _located(scan) == official and len(official) == 9
+
+
+def _located(scan):
+    return {channel: list(zip(m.log_time.tolist(), m.sequence.tolist(),
+                              [bytes(d) for d in m.data], strict=True))
+            for channel, m in scan.messages.items()}

@@ -114,8 +114,29 @@ def test_bad_messages_are_refused_with_the_field_named(tmp_path):
     with Recorder(tmp_path / "t.mcap", METADATA) as recorder:
         with pytest.raises(MessageError, match=r"/sim/cues: field f\[1\] is not finite"):
             recorder.write("/sim/cues", {"t": 0.0, "f": [0.0, math.nan, 0.0], "omega": [0.0] * 3})
-        with pytest.raises(MessageError, match=r"Expected `array` of length 3 - at `\$.omega`"):
+        with pytest.raises(MessageError, match=r"/sim/cues: field omega: expected 3 numbers, "
+                           r"got \[0.0, 0.0\]"):
             recorder.write("/sim/cues", {"t": 0.0, "f": [0.0] * 3, "omega": [0.0] * 2})
+        with pytest.raises(MessageError, match=r"missing fields \['omega'\], unknown fields "
+                           r"\['g'\]"):
+            recorder.write("/sim/cues", {"t": 0.0, "f": [0.0] * 3, "g": [0.0] * 3})
+        with pytest.raises(MessageError, match="field in_limits: expected true or false, got 1"):
+            recorder.write("/sim/actuators", {
+                "t": 0.0, "tripod": {"length": [1.0] * 3, "vel": [0.0] * 3, "acc": [0.0] * 3},
+                "hexapod": {"length": [1.0] * 6, "vel": [0.0] * 6, "acc": [0.0] * 6},
+                "in_limits": 1})
+        with pytest.raises(MessageError, match=r"field value = 10.5 is above 10"):
+            recorder.write("/rating/continuous", {"t": 0.0, "value": 10.5, "raw": 1.0, "seq": 0})
+        with pytest.raises(MessageError, match=r"field seq = 4294967296 does not fit format 2's "
+                           r"uint32"):
+            recorder.write("/rating/continuous", {"t": 0.0, "value": None, "raw": None,
+                                                  "seq": 2**32})
+        with pytest.raises(MessageError, match=r"field section = 1.5 is not an integer"):
+            recorder.write("/vehicle/motion", {"t": 0.0, "f": [0.0] * 3, "omega": [0.0] * 3,
+                                               "p": [0.0] * 3, "heading": 0.0, "speed": 0.0,
+                                               "s": 0.0, "section": 1.5})
+        with pytest.raises(MessageError, match=r"/trial/events: .*`\$.kind`"):
+            recorder.write("/trial/events", {"t": 0.0, "kind": "Not Snake", "detail": {}})
         with pytest.raises(MessageError, match="unknown topic '/sim/other'"):
             recorder.write("/sim/other", {"t": 0.0})
         recorder.write("/sim/cues", {"t": 0.0, "f": [0.0] * 3, "omega": [0.0] * 3})

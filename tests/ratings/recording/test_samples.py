@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 
 from ratings.exceptions import MessageError
-from ratings.recording._decode import check_message
+from ratings.recording.cdr import cdr_layout
 from ratings.recording.samples import SAMPLED_TOPICS, EncodedSamples, sample_layout
-from ratings.recording.topics import CONTINUOUS, TOPICS, VEHICLE, encode_message
+from ratings.recording.topics import CONTINUOUS, TOPICS, VEHICLE
 from tests.ratings.trial_data import by_topic, sample_columns, trial_messages
 
 MESSAGES = by_topic(trial_messages(2.5, seed=3))
@@ -17,26 +17,27 @@ MESSAGES[CONTINUOUS.name] = [m for m in MESSAGES[CONTINUOUS.name] if m["raw"] is
 
 
 @pytest.mark.parametrize("topic", SAMPLED_TOPICS, ids=lambda t: t.name)
-def test_a_block_encodes_to_the_per_message_json_byte_for_byte(topic):
+def test_a_block_encodes_to_the_per_message_cdr_byte_for_byte(topic):
     messages = MESSAGES[topic.name]
     layout = sample_layout(topic)
     values = layout.matrix(sample_columns(topic.name, messages))
     layout.check(values)
     payloads, ends = layout.encode(values)
-    single = [encode_message(topic, m) for m in messages]
+    single = [cdr_layout(topic).encode_message(m) for m in messages]
     assert payloads == b"".join(single)
     np.testing.assert_array_equal(ends, np.cumsum([len(s) for s in single]))
-    starts = np.concatenate(([0], ends[:-1]))
-    for a, b in zip(starts[:50], ends[:50], strict=True):
-        assert check_message(topic, payloads[a:b]) is None
+    assert {len(s) for s in single} == {cdr_layout(topic).size}
 
 
-def test_non_finite_knob_values_are_spelled_and_a_missing_rating_is_null():
+def test_a_missing_rating_is_flagged_and_non_finite_knob_values_are_kept():
     payloads, _ = sample_layout(CONTINUOUS).encode(np.array(
         [[0.0, math.nan, math.nan, 0], [0.01, math.nan, -math.inf, 1], [0.02, 2.5, 1.5e3, 2]]))
-    assert payloads == (b'{"t":0.0,"value":null,"raw":"NaN","seq":0}'
-                        b'{"t":0.01,"value":null,"raw":"-Infinity","seq":1}'
-                        b'{"t":0.02,"value":2.5,"raw":1500.0,"seq":2}')
+    rows = np.frombuffer(payloads, cdr_layout(CONTINUOUS).dtype)
+    assert rows["has_value"].tolist() == [0, 0, 1]  # flagged missing, the number NaN (never 0)
+    assert np.isnan(rows["value"][:2]).all() and rows["value"][2] == 2.5
+    assert rows["has_raw"].tolist() == [1, 1, 1]  # NaN and -Inf are what the device gave
+    np.testing.assert_array_equal(rows["raw"], [math.nan, -math.inf, 1500.0])
+    assert rows["seq"].tolist() == [0, 1, 2]
 
 
 def _set(path, index, value):
@@ -95,7 +96,7 @@ def test_cached_messages_are_taken_only_for_bit_identical_values():
     block = layout.matrix({k: v[100:164] for k, v in columns.items()})
     payloads, ends = cache.take(100, block)
     fresh, fresh_ends = layout.encode(block)
-    assert bytes(payloads) == fresh == b"".join(encode_message(VEHICLE, m)
+    assert bytes(payloads) == fresh == b"".join(cdr_layout(VEHICLE).encode_message(m)
                                                 for m in messages[100:164])
     np.testing.assert_array_equal(ends, fresh_ends)
     assert cache.take(99, block) is None  # another place in the drive
@@ -105,5 +106,5 @@ def test_cached_messages_are_taken_only_for_bit_identical_values():
     assert cache.take(100, one_ulp) is None
     zero = layout.matrix({k: v[:64] for k, v in columns.items()})
     assert zero[0, 1] == 0.0 and math.copysign(1, zero[0, 1]) == -1  # f_x of sample 0 is -0.0
-    zero[0, 1] = 0.0  # equal as a number, another JSON text
+    zero[0, 1] = 0.0  # equal as a number, other bytes
     assert cache.take(0, zero) is None
