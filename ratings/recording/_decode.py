@@ -28,7 +28,9 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from functools import cache
 from itertools import chain
+from keyword import iskeyword
 from operator import attrgetter, itemgetter
 from typing import Annotated, Any, Literal, Union
 
@@ -37,6 +39,7 @@ import numpy as np
 import pandas as pd
 
 from mca_runtime.process_tuning import paused_gc
+from ratings.recording._scan import Payloads
 from ratings.recording.topics import NONFINITE_SPELLINGS, Column, Field, Topic
 
 __all__ = ["BATCH", "DecodedTopic", "check_message", "decode_topic"]
@@ -258,29 +261,73 @@ def _integers(column: Column, array: np.ndarray, nulls: dict[str, np.ndarray]):
     return integers, reasons
 
 
-def _mapping_columns(topic: Topic, decoded: list[dict]) -> tuple[dict[str, Any], list]:
-    """Columns of messages decoded as dicts (topics with extra fields); also the bad ones."""
+def _mapping_columns(topic: Topic, decoded: list, keys: list[str], values_of: Any,
+                     absent: object) -> tuple[dict[str, Any], list]:
+    """Columns of a topic with extra fields, from each key's values; also the bad messages.
+
+    ``values_of(key)`` gives the key's value in every message (``absent`` where missing).
+    """
     declared = {c.path: c for c in topic.columns}
-    layouts = set(map(tuple, decoded))
-    absent = object()
-    if len(layouts) == 1:  # every message has the same keys: fast path
-        keys = list(next(iter(layouts)))
-        values_of = lambda key: (  # noqa: E731
-            list(map(itemgetter(key), decoded)) if key in keys else [absent] * len(decoded)
-        )
-    else:
-        keys = list(dict.fromkeys(chain.from_iterable(decoded)))
-        values_of = lambda key: [m.get(key, absent) for m in decoded]  # noqa: E731
     required = [c.path for c in topic.columns if c.field.required]
     bad: list[tuple[int, str]] = []
     columns: dict[str, Any] = {}
     for key in required + [k for k in keys if k not in required]:
         column = declared.get(key)
-        values = values_of(key)
+        values = values_of(key) if key in keys else [absent] * len(decoded)
         if key in required:
             bad.extend(_required_number_errors(column, values, absent))
         columns[column.label if column is not None else key] = _scalar_column(values, absent)
     return columns, bad
+
+
+def _extra_field_columns(topic: Topic, datas: Sequence) -> tuple[dict, np.ndarray, list, list]:
+    """Decode a topic with extra fields; return columns, kept rows, errors, bad messages.
+
+    Where every message has the first one's keys (an MCA writes the same diagnostics every
+    step), messages are decoded into structs of that layout (twice as fast as dicts);
+    otherwise, or if one fails, into dicts.
+    """
+    absent = object()
+    layout = _first_layout(datas)
+    if layout is not None:
+        decode = msgspec.json.Decoder(_layout_struct(layout)).decode
+        try:
+            decoded = list(map(decode, datas))
+        except (msgspec.ValidationError, msgspec.DecodeError):
+            pass
+        else:
+            columns, bad = _mapping_columns(topic, decoded, list(layout),
+                                            lambda key: list(map(attrgetter(key), decoded)),
+                                            absent)
+            return columns, np.arange(len(datas)), [], bad
+    decoded, rows, errors = _decode_all(topic, datas)
+    layouts = set(map(tuple, decoded))
+    if len(layouts) == 1:  # every valid message has the same keys: itemgetter
+        keys = list(next(iter(layouts)))
+        values_of = lambda key: list(map(itemgetter(key), decoded))  # noqa: E731
+    else:
+        keys = list(dict.fromkeys(chain.from_iterable(decoded)))
+        values_of = lambda key: [m.get(key, absent) for m in decoded]  # noqa: E731
+    columns, bad = _mapping_columns(topic, decoded, keys, values_of, absent)
+    return columns, rows, errors, bad
+
+
+def _first_layout(datas: Sequence) -> tuple[str, ...] | None:
+    """Return the keys of the first message if they can name struct fields, else None."""
+    try:
+        first = msgspec.json.decode(datas[0]) if len(datas) else None
+    except msgspec.DecodeError:
+        return None
+    if not isinstance(first, dict) or not all(
+            k.isidentifier() and not iskeyword(k) and not k.startswith("_") for k in first):
+        return None
+    return tuple(first)
+
+
+@cache
+def _layout_struct(keys: tuple[str, ...]) -> type[msgspec.Struct]:
+    return msgspec.defstruct("Layout", [(k, _Scalar) for k in keys], forbid_unknown_fields=True,
+                             gc=False)
 
 
 def _scalar_column(values: list, absent: object) -> Any:
@@ -342,8 +389,8 @@ def decode_topic(topic: Topic, datas: Sequence[bytes]) -> DecodedTopic:
     """
     with paused_gc():  # the decoded objects are freed before the collector runs again
         if topic.extra_fields:
-            decoded, rows, errors = _decode_all(topic, datas[:])
-            columns, bad = _mapping_columns(topic, decoded)
+            views = datas.views() if isinstance(datas, Payloads) else datas
+            columns, rows, errors, bad = _extra_field_columns(topic, views)
             nulls: dict[str, np.ndarray] = {}
         else:
             columns, nulls, rows, errors, bad = _batched_columns(topic, datas)

@@ -107,10 +107,14 @@ def locate_messages(arena: np.ndarray, starts: np.ndarray, sizes: np.ndarray,
     bad = np.ones(n_chunks, bool)
     bad[c] = False
     bad[c[~ok]] = True
-    keep = ~bad[c]
-    c, o, end, first = c[keep], o[keep], end[keep], first[keep]
-    rows = np.column_stack([ch[keep], heads["sequence"][keep], lg[keep], c,
-                            o + MESSAGE_FIXED, end]).astype(np.int64).reshape(-1, 6)
+    sequence = heads["sequence"]
+    if bad.any():
+        keep = ~bad[c]
+        c, o, ch, lg, end, first, sequence = (x[keep] for x in (c, o, ch, lg, end, first,
+                                                                 sequence))
+    rows = np.empty((len(c), 6), np.int64)
+    for k, column in enumerate((ch, sequence, lg, c, o + MESSAGE_FIXED, end)):
+        rows[:, k] = column
     before = np.r_[0, end[:-1]] if len(end) else end
     before[first] = 0
     last = np.r_[first[1:], True] if len(c) else first

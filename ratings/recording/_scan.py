@@ -176,6 +176,12 @@ class Payloads(Sequence):
         shift = offsets[self._where[:, 0]]
         return arena, shift + self._where[:, 1], shift + self._where[:, 2]
 
+    def views(self) -> list[memoryview]:
+        """Return every message as a view into the joined chunks (no copies)."""
+        arena, starts, stops = self.located()
+        view = memoryview(arena)
+        return [view[a:b] for a, b in zip(starts.tolist(), stops.tolist(), strict=True)]
+
     def __len__(self) -> int:
         return len(self._where)
 
@@ -397,12 +403,36 @@ def scan_mcap(data: bytes, verify_crc: bool = True, skip_topics: Collection[str]
     return scan
 
 
-_SUMMARY_RECORDS = {
-    Opcode.STATISTICS: (Statistics, "statistics"),
-    Opcode.CHUNK_INDEX: (ChunkIndex, "chunk_indexes"),
-    Opcode.ATTACHMENT_INDEX: (AttachmentIndex, "attachment_indexes"),
-    Opcode.METADATA_INDEX: (MetadataIndex, "metadata_indexes"),
-    Opcode.SUMMARY_OFFSET: (SummaryOffset, "offsets"),
+def _chunk_index(content: memoryview) -> ChunkIndex:
+    """Parse a chunk index record (what ``ChunkIndex.read`` gives, with ``struct``: 10x faster)."""
+    start, end, offset, length, map_length = _CHUNK_INDEX_HEAD.unpack_from(content, 0)
+    at = _CHUNK_INDEX_HEAD.size
+    if at + map_length + 12 > len(content) or map_length % 10:
+        raise ValueError(f"message index offsets of {map_length} bytes in a {len(content)}-byte "
+                         "chunk index")
+    offsets = dict(struct.unpack_from("<HQ", content, at + k) for k in range(0, map_length, 10))
+    at += map_length
+    index_length, name_length = struct.unpack_from("<QI", content, at)
+    at += 12
+    compression = bytes(content[at : at + name_length]).decode()
+    compressed, uncompressed = struct.unpack_from("<QQ", content, at + name_length)
+    return ChunkIndex(message_start_time=start, message_end_time=end, chunk_start_offset=offset,
+                      chunk_length=length, message_index_offsets=offsets,
+                      message_index_length=index_length, compression=compression,
+                      compressed_size=compressed, uncompressed_size=uncompressed)
+
+
+def _reader(kind: Any):
+    return lambda content: _parse(kind.read, content)
+
+
+_CHUNK_INDEX_HEAD = struct.Struct("<QQQQI")
+_SUMMARY_RECORDS = {  # opcode -> attribute of Summary, parser
+    Opcode.STATISTICS: ("statistics", _reader(Statistics)),
+    Opcode.CHUNK_INDEX: ("chunk_indexes", _chunk_index),
+    Opcode.ATTACHMENT_INDEX: ("attachment_indexes", _reader(AttachmentIndex)),
+    Opcode.METADATA_INDEX: ("metadata_indexes", _reader(MetadataIndex)),
+    Opcode.SUMMARY_OFFSET: ("offsets", _reader(SummaryOffset)),
 }
 
 
@@ -420,8 +450,8 @@ def _record(scan: Scan, view: memoryview, op: int, pos: int, end: int, content: 
         owner = scan.summary if scan.data_end else scan
         (owner.schemas if op == Opcode.SCHEMA else owner.channels)[record.id] = record
     elif op in _SUMMARY_RECORDS:
-        kind, name = _SUMMARY_RECORDS[op]
-        record = _parse(kind.read, content)
+        name, read = _SUMMARY_RECORDS[op]
+        record = read(content)
         if name == "statistics":
             scan.summary.statistics = record
         else:

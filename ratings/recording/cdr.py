@@ -117,12 +117,27 @@ class CdrLayout:
             "offsets": [0, *(s.offset for s in self.slots)],
             "itemsize": self.size,
         })
+        self._float_runs = self._runs()
         codes, at = ["<4s"], len(HEADER)
         for slot in self.slots:
             codes.append("x" * (slot.offset - at) + _CODES[slot.ros_type][1])
             at = slot.offset + _CODES[slot.ros_type][2]
         self._struct = struct.Struct("".join(codes))
         self._header = int.from_bytes(HEADER, "little")
+
+    def _runs(self) -> list[tuple[int, list[str]]]:
+        """Return the runs of consecutive float64 slots that must be finite (offset, names)."""
+        runs: list[tuple[int, list[str]]] = []
+        for slot in self.slots:
+            plain = (slot.ros_type == "float64" and slot.flag is None
+                     and slot.column is not None and slot.column.field.kind != "raw")
+            if not plain:
+                continue
+            if runs and runs[-1][0] + 8 * len(runs[-1][1]) == slot.offset:
+                runs[-1][1].append(slot.name)
+            else:
+                runs.append((slot.offset, [slot.name]))
+        return runs
 
     def _add(self, slot: _Slot, end: int) -> int:
         size = _CODES[slot.ros_type][2]
@@ -330,6 +345,8 @@ class CdrLayout:
         texts: list[Any] = []
 
         def refuse(bad: np.ndarray, text: Any) -> None:
+            if not bad.any():
+                return
             new = bad & (reasons < 0)
             if new.any():
                 reasons[new] = len(texts)
@@ -344,6 +361,11 @@ class CdrLayout:
         refuse(rows["header"] != self._header, lambda i: "CDR encapsulation header "
                f"{int(rows['header'][i]).to_bytes(4, 'little').hex(' ')}; expected "
                f"{HEADER.hex(' ')} (CDR, little-endian)")
+        finite = set()  # numbers checked as finite in blocks of consecutive float64 slots
+        for offset, names in self._float_runs if n else ():
+            block = np.ndarray((n, len(names)), "<f8", rows, offset, (self.size, 8))
+            if np.isfinite(block).all():
+                finite.update(names)
         columns: dict[str, Any] = {}
         nulls: dict[str, np.ndarray] = {}
         for slot in self.slots:
@@ -368,8 +390,9 @@ class CdrLayout:
             checked = present if present is not None else True
             if field.kind != "raw":
                 with np.errstate(invalid="ignore"):
-                    refuse(checked & ~np.isfinite(values), self._value_text(
-                        rows, slot.name, slot.where, "is not finite"))
+                    if slot.name not in finite:
+                        refuse(checked & ~np.isfinite(values), self._value_text(
+                            rows, slot.name, slot.where, "is not finite"))
                     if field.minimum is not None:
                         refuse(checked & (values < field.minimum), self._value_text(
                             rows, slot.name, slot.where, f"is below {field.minimum:g}"))

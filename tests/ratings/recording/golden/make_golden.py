@@ -1,6 +1,11 @@
-"""Regenerate the golden recording (only when the format version changes, on purpose).
+"""Regenerate the golden recording of the current format (only when it changes, on purpose).
 
 PYTHONPATH=. .venv/bin/python tests/ratings/recording/golden/make_golden.py
+
+Each format version keeps its golden file: ``trial-format1.mcap`` was written by the format-1
+recorder (every topic JSON) and stays as it is; this script writes ``trial-format2.mcap`` with
+today's recorder. Both hold the same trial (``trial_messages(1.2, seed=11)``, exactly rounded
+values: the same bits on every CPU).
 """
 
 from pathlib import Path
@@ -9,7 +14,8 @@ from ratings.recording.metadata import Attachment, TrialMetadata
 from ratings.recording.recorder import Recorder
 from tests.ratings.trial_data import CALIBRATION, trial_messages
 
-GOLDEN = Path(__file__).with_name("trial-format1.mcap")
+GOLDEN_FORMAT_1 = Path(__file__).with_name("trial-format1.mcap")
+GOLDEN = Path(__file__).with_name("trial-format2.mcap")
 METADATA = TrialMetadata(
     study="golden",
     participant="G01",
