@@ -1,14 +1,17 @@
 """``cuelab recording check``: integrity, rates, gaps, schema validity, recovered/lost data.
 
-Exit status: 0 the recording is clean; 1 it is damaged or incomplete but was read (what was
-recoverable is reported); 2 it is unreadable (not MCAP, nothing recoverable) or the command
-line is wrong.
+Both format versions (docs/recording.md). Exit status: 0 the recording is clean; 1 it is
+damaged or incomplete but was read (what was recoverable is reported); 2 it is unreadable
+(not MCAP, nothing recoverable) or the command line is wrong. A reader that closes the pipe
+early (``recording check FILE | head``) ends the output, not the command: no traceback.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -23,10 +26,14 @@ def register(commands: CommandRegistry) -> None:
         "check",
         help="check a trial recording: integrity, rates, gaps, schema validity, lost data",
         description=(
-            "Read a trial recording (MCAP) as the analysis does, validate every message with "
-            "its JSON Schema, and report topics, message counts, duration, rates, gaps, "
-            "invalid messages, and what was recovered or lost from an unfinished or damaged "
-            "file. Exit status: 0 clean, 1 damaged but recovered, 2 unreadable."
+            "Read a trial recording (MCAP, format 1 or 2) as the analysis does, validate "
+            "every message (JSON messages with their stored JSON Schema, CDR messages with "
+            "their ros2msg layout: size, header, finite numbers, bounds, missing-value "
+            "flags), verify the file's structure (chunk CRCs, message indexes, the summary "
+            "section's CRC, chunk/attachment/metadata indexes and statistics against the "
+            "data), and report topics, message counts, duration, rates, gaps, invalid "
+            "messages, and what was recovered or lost from an unfinished or damaged file. "
+            "Exit status: 0 clean, 1 damaged but recovered, 2 unreadable."
         ),
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
@@ -62,6 +69,7 @@ def report(recording: Any) -> dict[str, Any]:
         "finished": recording.finished,
         "duration_s": recording.duration,
         "chunks": recording.chunks,
+        "format_version": recording.format_version,
         "metadata": metadata,
         "attachments": [
             {"name": a.name, "media_type": a.media_type, "bytes": len(a.data), "sha256": a.sha256}
@@ -88,7 +96,8 @@ def _text(data: dict[str, Any]) -> str:
     state = "clean" if data["clean"] else "DAMAGED"
     lines = [
         f"{data['file']}: {state}, {'finished' if data['finished'] else 'NOT finished'}, "
-        f"{data['duration_s']:.2f} s, {data['size_bytes'] / 1e6:.2f} MB, {data['chunks']} chunks"
+        f"{data['duration_s']:.2f} s, {data['size_bytes'] / 1e6:.2f} MB, {data['chunks']} chunks, "
+        f"format {data['format_version'] or 'unknown'}"
     ]
     if data["metadata"]:
         m = data["metadata"]
@@ -134,5 +143,9 @@ def _check(args: argparse.Namespace) -> int:
 
     recording = read_recording(args.file, full_validation=True, warn=False)
     data = report(recording)
-    print(json.dumps(data, indent=2) if args.json else _text(data))
-    return EXIT_CLEAN if recording.clean else EXIT_DAMAGED
+    status = EXIT_CLEAN if recording.clean else EXIT_DAMAGED
+    try:
+        print(json.dumps(data, indent=2) if args.json else _text(data), flush=True)
+    except BrokenPipeError:  # the reader (``| head``) has what it wanted
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())  # no error at exit
+    return status

@@ -34,7 +34,8 @@ from rerun.blueprint.components import LinkAxis
 
 from mca_runtime.exceptions import McaRuntimeError
 from mca_runtime.simulator.definition import SimulatorDefinition, load_simulator
-from ratings.exceptions import ReplayError
+from ratings.exceptions import RecordingFormatError, ReplayError
+from ratings.recording.metadata import TRIAL_RECORD
 from ratings.recording.reader import Recording, read_recording
 from ratings.replay.text import trial_labels
 from ratings.replay.trial import (
@@ -272,8 +273,9 @@ def open_trials(
     Raises
     ------
     RecordingError
-        A file is missing or unreadable (nothing recoverable); a damaged file with
-        recoverable data is replayed and its notes say what was lost.
+        A file is missing or unreadable (nothing recoverable), or an MCAP file that is no
+        trial recording (no ``trial`` record and no message on the format's topics); a
+        damaged file with recoverable data is replayed and its notes say what was lost.
     ReplayError
         No paths, or the simulator definition cannot be loaded.
     """
@@ -284,12 +286,26 @@ def open_trials(
         from tqdm import tqdm
 
         files = tqdm(files, desc="reading", unit="file", file=sys.stderr, leave=False)
-    recordings = [read_recording(p, topics=REPLAY_TOPICS, warn=False) for p in files]
+    recordings = [_trial_recording(read_recording(p, topics=REPLAY_TOPICS, warn=False))
+                  for p in files]
     labels = trial_labels([(r.metadata, r.path) for r in recordings])
     return [
         build_trial(r, _simulator(r, simulator), label, options)
         for r, label in zip(recordings, labels, strict=True)
     ]
+
+
+def _trial_recording(recording: Recording) -> Recording:
+    """Return the recording, or refuse an MCAP file that holds no trial (nothing to replay)."""
+    if recording.metadata is None and not any(len(f) for f in recording.topics.values()):
+        found = ", ".join(f"{topic} ({n} messages)" for topic, n in
+                          recording.other_topics.items()) or "no channels"
+        raise RecordingFormatError(
+            f"{recording.path}: not a cuelab trial recording: no '{TRIAL_RECORD}' metadata "
+            f"record and no message on the topics of the format ({', '.join(REPLAY_TOPICS)}); "
+            f"found {found}"
+        )
+    return recording
 
 
 DEFAULT_VIEWER_URL = "rerun+http://127.0.0.1:9876/proxy"

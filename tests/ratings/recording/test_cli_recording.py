@@ -1,8 +1,12 @@
 import json
+import subprocess
+import sys
 
 import pytest
 
 from cuelab.cli import main
+from tests import REPO
+from tests.ratings.recording.golden.make_golden import GOLDEN, GOLDEN_FORMAT_1
 from tests.ratings.trial_data import record_trial
 
 
@@ -48,3 +52,21 @@ def test_unreadable_file_exits_2_with_one_line(tmp_path, capsys):
     assert main(["recording", "check", str(bad)]) == 2
     err = capsys.readouterr().err
     assert err.startswith(f"cuelab: error: {bad}: not an MCAP recording") and err.count("\n") == 1
+
+
+def test_a_reader_that_closes_the_pipe_ends_the_output_without_a_traceback(recording):
+    """``cuelab recording check FILE | head`` (issue 22, item 6): no BrokenPipeError."""
+    child = subprocess.Popen(
+        [sys.executable, "-m", "cuelab", "recording", "check", str(recording), "--json"],
+        cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    child.stdout.close()  # as `head` does once it has its lines, before the report is written
+    errors = child.stderr.read().decode()
+    assert child.wait(timeout=120) == 0 and errors == ""
+
+
+@pytest.mark.parametrize(("golden", "version"), [(GOLDEN_FORMAT_1, "1"), (GOLDEN, "2")])
+def test_both_formats_are_checked(golden, version, capsys):
+    assert main(["recording", "check", str(golden), "--json"]) == 0
+    report = json.loads(capsys.readouterr().out)
+    assert report["format_version"] == version and report["clean"]
+    assert report["topics"]["/sim/command"]["messages"] == 120

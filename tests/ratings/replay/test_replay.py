@@ -380,6 +380,28 @@ def test_cli_saves_headless_and_reports_bad_input_in_one_line(tmp_path, capsys):
     assert not (tmp_path / "j.rrd").exists()
 
 
+def test_a_foreign_mcap_file_is_a_clear_error_not_an_empty_replay(tmp_path, capsys):
+    """Issue 22, item 10: an MCAP file of another program replayed to an empty .rrd, exit 0."""
+    from mcap.writer import Writer
+
+    foreign = tmp_path / "foreign.mcap"
+    with open(foreign, "wb") as stream:
+        writer = Writer(stream)
+        writer.start(library="another program")
+        channel = writer.register_channel("/imu", "json",
+                                          writer.register_schema("Imu", "jsonschema", b"{}"))
+        for k in range(25):
+            writer.add_message(channel, k * 10**7, b'{"ax": 0.1}', k * 10**7, k)
+        writer.finish()
+    out = tmp_path / "foreign.rrd"
+    assert main(["replay", str(foreign), "--save", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and err.startswith(
+        f"cuelab: error: {foreign}: not a cuelab trial recording: no 'trial' metadata record")
+    assert "found /imu (25 messages)" in err
+    assert not out.exists()
+
+
 def test_bad_options_and_missing_display(tmp_path, monkeypatch):
     with pytest.raises(ReplayError, match="block_seconds: expected a number > 0, got 0"):
         ReplayOptions(block_seconds=0)
