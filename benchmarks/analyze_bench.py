@@ -10,11 +10,13 @@ stamp file and printed, with the chunk layout of its recordings. Side by side:
   analysis topics only (what the analysis must read at least) and, with ``--all-topics``,
   all topics;
 * ``cuelab analyze`` cold — the analysis cache ``DIR/.cache/analysis`` removed first, so
-  every recording is read, hashed and derived (numba's one-time compile done before, not
-  timed); ``--repeat`` times, alternating with
+  every recording is read, hashed and derived (one recording read before by each tree, not
+  timed: the interpreter's caches, and a compiled decoder's one-time start where a revision
+  has one); ``--repeat`` times, alternating with
 * with ``--before REV``: REV's ``cuelab analyze`` cold on a study built by REV's recorder
-  (``--before-dir``, default ``DIR-REV``; built once, ~10 min), and this tree's on that study
-  (recordings of the earlier layout);
+  (``--before-dir``, default ``DIR-REV``; built once, ~10 min; run by ``--before-python``,
+  an interpreter with REV's dependencies), and this tree's on that study (recordings of the
+  earlier layout, or format);
 * ``cuelab analyze`` warm — the cache of the cold run reused (recordings unchanged).
 
 Each ``cuelab analyze`` runs as its own process (interpreter start and imports included) and
@@ -24,8 +26,8 @@ machine is shared.
 Usage::
 
     .venv/bin/python benchmarks/analyze_bench.py [--dir /tmp/cuelab-analyze-bench]
-        [--participants 30] [--seconds 300] [--all-topics] [--before REV [--before-dir D]]
-        [--repeat 2]
+        [--participants 30] [--seconds 300] [--all-topics]
+        [--before REV [--before-dir D] [--before-python PYTHON]] [--repeat 2]
 """
 
 from __future__ import annotations
@@ -61,7 +63,7 @@ build_planted_study(study, participants=[f"P{k + 1:02d}" for k in range(particip
 
 
 def build(folder: Path, participants: int, seconds: float, source: Path = ROOT,
-          revision: str | None = None) -> Path:
+          revision: str | None = None, python: str = sys.executable) -> Path:
     """Build the study in ``folder`` (once) with the recorder of the tree at ``source``."""
     study = folder / "study"
     stamp = folder / f"built-{participants}x{seconds:g}s"
@@ -72,7 +74,7 @@ def build(folder: Path, participants: int, seconds: float, source: Path = ROOT,
     print(f"building {participants} participants x 9 trials x {seconds:g} s into {study} "
           f"with the recorder in {source} (once; takes minutes) ...", file=sys.stderr)
     start = time.perf_counter()
-    subprocess.run([sys.executable, "-c", _BUILD, str(study), str(participants), str(seconds)],
+    subprocess.run([python, "-c", _BUILD, str(study), str(participants), str(seconds)],
                    cwd=source, env=dict(os.environ, PYTHONPATH=str(source)), check=True)
     stamp.write_text(f"{time.perf_counter() - start:.0f} s\n"
                      f"revision {revision or _revision(ROOT)}\n")
@@ -105,10 +107,11 @@ def describe(folder: Path, files: list[Path]) -> str:
             f"{single} of them holding one chunk group only")
 
 
-def analyze(study: Path, out: Path, source: Path = ROOT) -> tuple[float, str]:
+def analyze(study: Path, out: Path, source: Path = ROOT,
+            python: str = sys.executable) -> tuple[float, str]:
     """Run ``cuelab analyze`` of the tree at ``source`` as a process; wall time and its split."""
     start = time.perf_counter()
-    result = subprocess.run([sys.executable, "-m", "cuelab", "analyze", str(study),
+    result = subprocess.run([python, "-m", "cuelab", "analyze", str(study),
                              "--out", str(out), "--quiet"], capture_output=True, text=True,
                             check=True, cwd="/", env=dict(os.environ, PYTHONPATH=str(source)))
     wall = time.perf_counter() - start
@@ -116,10 +119,10 @@ def analyze(study: Path, out: Path, source: Path = ROOT) -> tuple[float, str]:
     return wall, split.group(1) if split else result.stderr.strip()
 
 
-def _warm_up(source: Path, recording: Path) -> None:
-    """Read one recording with the tree at ``source`` (numba's one-time compile, not timed)."""
+def _warm_up(source: Path, python: str, recording: Path) -> None:
+    """Read one recording with the tree at ``source`` (one-time starts, not timed)."""
     code = "import sys; from analysis.data.trial_data import read_trial; read_trial(sys.argv[1])"
-    subprocess.run([sys.executable, "-c", code, str(recording)], cwd="/",
+    subprocess.run([python, "-c", code, str(recording)], cwd="/",
                    env=dict(os.environ, PYTHONPATH=str(source)), check=True)
 
 
@@ -139,6 +142,8 @@ def main() -> None:
                         "cuelab analyze)")
     parser.add_argument("--before-dir", type=Path,
                         help="study folder built by --before's recorder (default DIR-REV)")
+    parser.add_argument("--before-python", default=sys.executable,
+                        help="interpreter with --before's dependencies (default: this one)")
     parser.add_argument("--repeat", type=int, default=2, help="cold runs of each (default 2)")
     args = parser.parse_args()
     study = build(args.dir, args.participants, args.seconds)
@@ -156,21 +161,23 @@ def main() -> None:
         rows.append((f"baseline {label}", time.perf_counter() - start,
                      f"parent CPU {time.process_time() - cpu:.1f} s"))
     with tempfile.TemporaryDirectory(prefix="cuelab-analyze-before-") as folder:
-        configs = [("this tree, its recordings", ROOT, study)]
+        configs = [("this tree, its recordings", ROOT, sys.executable, study)]
         if args.before:
             source = export_revision(args.before, Path(folder))
             before_dir = args.before_dir or Path(f"{args.dir}-{args.before}")
             before_study = build(before_dir, args.participants, args.seconds, source,
-                                 args.before)
+                                 args.before, args.before_python)
             print(describe(before_dir, _recordings(before_study)))
-            configs += [(f"{args.before}, its recordings", source, before_study),
-                        (f"this tree, {args.before}'s recordings", ROOT, before_study)]
-        for source in {source for _, source, _ in configs}:  # numba compiles into __pycache__
-            _warm_up(source, files[0])
+            configs += [(f"{args.before}, its recordings", source, args.before_python,
+                         before_study),
+                        (f"this tree, {args.before}'s recordings", ROOT, sys.executable,
+                         before_study)]
+        for _, source, python, folder_study in configs:
+            _warm_up(source, python, _recordings(folder_study)[0])
         for repeat in range(args.repeat):
-            for label, source, folder_study in configs:
+            for label, source, python, folder_study in configs:
                 shutil.rmtree(folder_study / ".cache", ignore_errors=True)
-                wall, split = analyze(folder_study, args.dir / "report", source)
+                wall, split = analyze(folder_study, args.dir / "report", source, python)
                 rows.append((f"cuelab analyze cold #{repeat + 1}: {label}", wall,
                              f"{split}; load {os.getloadavg()[0]:.1f}"))
     rows.append(("cuelab analyze, warm (cache): this tree", *analyze(study, args.dir / "report")))

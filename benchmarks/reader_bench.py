@@ -1,28 +1,28 @@
 """Reader benchmark: a participant's 9 trials (5 min, all topics at 100 Hz) into DataFrames.
 
-Side by side, in the same run:
+Side by side, in the same run, the reader of an earlier revision (``--before``, default
+``main``) and of this tree, each on the same 9 trials written by its own revision's recorder
+(``benchmarks/_synthetic_trial.py``: the same messages; the earlier revision may write
+another format version), in ``--dir/<revision>`` and ``--dir/this-tree-format<N>``, written
+once and reused. Each measurement runs in a fresh process, alternating between the two
+readers run by run so that load from other work on the machine hits both alike:
 
-* baseline — ``mcap.reader`` message iteration, per-message ``json.loads`` and fastjsonschema
-  validation, ``pandas.json_normalize`` (measured on one trial, times 9);
-* the reader of an earlier revision (``--before``, default: the last one before the compiled
-  decoder) and of this tree, each in a fresh process, alternating run by run so that load
-  from other work on the machine hits both alike; per reader:
+- ``read_recording`` on the 9 files one after the other (one process),
+- ``read_trials`` on the 9 files with 2 processes (the target: <= 2 s on 2 cores),
+- ``read_trials`` of the analysis topics only (``topics=``),
+- the first read in a fresh process (imports done; the decoders' construction, and for a
+  reader with a compiled decoder its one-time start), printed on its own row and not in the
+  times above;
 
-  - ``read_recording`` on the 9 files one after the other (one process),
-  - ``read_trials`` on the 9 files with 2 processes (the target: <= 2 s on 2 cores),
-  - ``read_trials`` of the analysis topics only (``topics=``).
-
-The earlier revision is exported with ``git archive`` into a temporary folder and put first
-on ``PYTHONPATH``. The trial files are generated once with the recorder
-(``benchmarks/_synthetic_trial.py``) into ``--dir`` and reused.
-
-The warm-up read in each fresh process (decoder construction and, for the compiled decoder,
-numba's one-time start, ~0.5 s) is not in the times; it is printed on its own row.
+plus the files' sizes and, with ``--baseline``, ``mcap.reader`` message iteration with
+``json.loads``, fastjsonschema and ``pandas.json_normalize`` on one file of the earlier
+revision (format 1: all JSON), times 9. The earlier revision is exported with ``git
+archive`` into a temporary folder and put first on ``PYTHONPATH``.
 
 Usage::
 
     .venv/bin/python benchmarks/reader_bench.py [--dir /tmp/cuelab-reader-bench] [--repeat 3]
-        [--before 510d723] [--no-baseline]
+        [--before main] [--before-python PYTHON] [--baseline]
 """
 
 from __future__ import annotations
@@ -41,18 +41,22 @@ sys.path.insert(0, str(Path(__file__).parent))
 from _revision import export_revision  # noqa: E402
 
 TRIALS = 9
-BEFORE = "510d723"  # main before the compiled decoder of numeric topics
 MODES = ("one", "two", "analysis")
 
 
+def trial_paths(folder: Path) -> list[Path]:
+    return [folder / f"{k + 1:02d}_trial.mcap" for k in range(TRIALS)]
+
+
 def make_trials(folder: Path, seconds: float) -> list[Path]:
+    """Write the 9 trials with the recorder importable here (``PYTHONPATH``), once."""
     from _synthetic_trial import CALIBRATION, trial_messages
 
     from ratings.recording.metadata import TrialMetadata
     from ratings.recording.recorder import Recorder
 
     folder.mkdir(parents=True, exist_ok=True)
-    paths = [folder / f"{k + 1:02d}_trial.mcap" for k in range(TRIALS)]
+    paths = trial_paths(folder)
     for k, path in enumerate(paths):
         if path.exists():
             continue
@@ -108,31 +112,27 @@ def _measure_main(paths: list[Path], mode: str) -> None:
     from ratings.recording.reader import read_recording
 
     start = time.perf_counter()
-    read_recording(paths[0])  # decoder construction, numba's start (imports: before start)
+    read_recording(paths[0])  # the first read in this process (imports: before start)
     warm_up = time.perf_counter() - start
     wall, cpu = measure(paths, mode)
     source = str(Path(ratings.__file__).parent)
     print(json.dumps({"wall": wall, "cpu": cpu, "warm_up": warm_up, "source": source}))
 
 
-def _run(source: Path, paths: list[Path], mode: str) -> dict:
+def _child(source: Path, python: str, *arguments: str) -> str:
+    """Run this script with ``python``, the tree at ``source`` first on the path; its stdout."""
     environment = dict(os.environ, PYTHONPATH=str(source))
-    command = [sys.executable, __file__, "--measure", mode, "--dir", str(paths[0].parent)]
-    output = subprocess.run(command, env=environment, capture_output=True, text=True, check=True)
-    result = json.loads(output.stdout.strip().splitlines()[-1])
+    command = [python, __file__, *arguments]
+    return subprocess.run(command, env=environment, capture_output=True, text=True,
+                          check=True).stdout
+
+
+def _run(source: Path, python: str, folder: Path, mode: str) -> dict:
+    output = _child(source, python, "--measure", mode, "--dir", str(folder))
+    result = json.loads(output.strip().splitlines()[-1])
     if Path(result["source"]).parent.resolve() != source.resolve():
         raise RuntimeError(f"measured the reader in {result['source']}, expected {source}")
     return result
-
-
-NUMBER_CHARS = b"0123456789.eE+-"
-NUMERIC_TOPICS = ("/vehicle/motion", "/sim/command", "/sim/cues")
-
-
-def _seconds(run) -> float:
-    start = time.perf_counter()
-    run()
-    return time.perf_counter() - start
 
 
 def main() -> None:
@@ -140,33 +140,48 @@ def main() -> None:
     parser.add_argument("--dir", type=Path, default=Path("/tmp/cuelab-reader-bench"))
     parser.add_argument("--seconds", type=float, default=300.0, help="trial length [s]")
     parser.add_argument("--repeat", type=int, default=3, help="best of N")
-    parser.add_argument("--before", default=BEFORE, help="git revision of the earlier reader")
-    parser.add_argument("--no-baseline", action="store_true", help="skip the slow baseline")
+    parser.add_argument("--before", default="main", help="git revision of the earlier reader")
+    parser.add_argument("--before-python", default=sys.executable,
+                        help="interpreter with the earlier revision's dependencies (e.g. numba "
+                        "for a revision before format 2); default: this one")
+    parser.add_argument("--baseline", action="store_true",
+                        help="also time mcap.reader + json.loads (slow)")
     parser.add_argument("--measure", choices=MODES, help=argparse.SUPPRESS)
+    parser.add_argument("--write", action="store_true", help=argparse.SUPPRESS)
     args = parser.parse_args()
-    paths = make_trials(args.dir, args.seconds)
-    if args.measure:
-        _measure_main(paths, args.measure)
+    if args.measure or args.write:  # a child: the files in --dir, by the recorder on the path
+        paths = make_trials(args.dir, args.seconds)
+        if args.measure:
+            _measure_main(paths, args.measure)
         return
-    from ratings.recording.reader import read_recording
+    from ratings.recording.recorder import FORMAT_VERSION
 
-    messages = sum(sum(len(df) for df in read_recording(p).topics.values()) for p in paths)
-    size = sum(p.stat().st_size for p in paths) / 1e6
-    print(f"{TRIALS} trials x {args.seconds:g} s, {messages} messages, {size:.1f} MB")
-    print(
-        f"load average before: {' '.join(f'{x:.2f}' for x in os.getloadavg())} "
-        f"(other work on the {os.cpu_count()} cores slows every number below)"
-    )
-    if not args.no_baseline:
-        base = baseline(paths[0]) * TRIALS
-        print(f"baseline (mcap.reader + json.loads + fastjsonschema), x{TRIALS}: {base:8.2f} s")
+    revision = subprocess.run(["git", "-C", str(ROOT), "rev-parse", "--short", args.before],
+                              capture_output=True, text=True, check=True).stdout.strip()
+    print(f"load average before: {' '.join(f'{x:.2f}' for x in os.getloadavg())} "
+          f"(other work on the {os.cpu_count()} cores slows every number below)")
     with tempfile.TemporaryDirectory(prefix="cuelab-reader-before-") as folder:
-        sources = {args.before: export_revision(args.before, Path(folder)), "this tree": ROOT}
+        sources = {f"{args.before} ({revision})": export_revision(revision, Path(folder)),
+                   "this tree": ROOT}
+        folders = {f"{args.before} ({revision})": args.dir / revision,
+                   "this tree": args.dir / f"this-tree-format{FORMAT_VERSION}"}
+        pythons = {f"{args.before} ({revision})": args.before_python,
+                   "this tree": sys.executable}
+        for label, source in sources.items():
+            _child(source, pythons[label], "--write", "--dir", str(folders[label]), "--seconds",
+                   str(args.seconds))
+            size = sum(p.stat().st_size for p in trial_paths(folders[label])) / 1e6
+            print(f"{label}: {TRIALS} trials x {args.seconds:g} s written by its recorder, "
+                  f"{size:.1f} MB ({size / TRIALS:.2f} MB per trial), {folders[label]}")
+        if args.baseline:
+            base = baseline(trial_paths(folders[f"{args.before} ({revision})"])[0]) * TRIALS
+            print(f"baseline (mcap.reader + json.loads + fastjsonschema), x{TRIALS}: "
+                  f"{base:8.2f} s")
         best: dict[tuple[str, str], dict] = {}
         for _ in range(args.repeat):
             for mode in MODES:
                 for label, source in sources.items():
-                    result = _run(source, paths, mode)
+                    result = _run(source, pythons[label], folders[label], mode)
                     if (label, mode) not in best or result["wall"] < best[label, mode]["wall"]:
                         best[label, mode] = result
     names = {
@@ -174,14 +189,16 @@ def main() -> None:
         "two": "read_trials, 2 processes (target <= 2 s)",
         "analysis": "read_trials, 2 processes, analysis topics",
     }
-    print(f"best of {args.repeat} wall times [s]:".ljust(44) + "".join(f"{s:>14}" for s in sources))
+    print(f"best of {args.repeat} wall times [s]:".ljust(44)
+          + "".join(f"{s:>18}" for s in sources))
     for mode in MODES:
-        cells = "".join(f"{best[label, mode]['wall']:14.2f}" for label in sources)
+        cells = "".join(f"{best[label, mode]['wall']:18.2f}" for label in sources)
         print(f"{names[mode]:44s}{cells}")
-    cells = "".join(f"{best[label, 'one']['cpu'] / TRIALS:14.3f}" for label in sources)
+    cells = "".join(f"{best[label, 'one']['cpu'] / TRIALS:18.3f}" for label in sources)
     print(f"{'  CPU s per trial (1 process)':44s}{cells}")
-    cells = "".join(f"{best[label, 'one']['warm_up']:14.2f}" for label in sources)
-    print(f"{'  first read in a process (not timed above)':44s}{cells}")
+    cells = "".join(f"{min(best[label, m]['warm_up'] for m in MODES):18.2f}"
+                    for label in sources)
+    print(f"{'  first read in a fresh process (best)':44s}{cells}")
     print(f"load average after:  {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
 
 

@@ -9,11 +9,12 @@ from mcap.writer import IndexType, Writer
 
 from ratings.exceptions import RecordingError, RecordingFormatError, RecordingNotFoundError
 from ratings.recording._checks import ProblemLog
-from ratings.recording._decode import BATCH, check_message
+from ratings.recording._decode import BATCH, check_message, decode_topic
 from ratings.recording.metadata import TrialMetadata
 from ratings.recording.reader import RecoveredRecordingWarning, read_recording, read_trials
 from ratings.recording.recorder import Recorder
 from ratings.recording.topics import TOPICS, encode_message, json_schema, t_to_ns
+from tests.ratings.recording.golden.make_golden import GOLDEN_FORMAT_1
 from tests.ratings.recording.roundtrip import assert_round_trip
 from tests.ratings.trial_data import CALIBRATION, by_topic, trial_messages
 
@@ -34,8 +35,16 @@ def _quiet_read(path, **options):
         return read_recording(path, **options)
 
 
-def test_truncated_files_never_crash_and_give_a_prefix_of_the_data(trial, tmp_path):
-    path, messages = trial
+@pytest.fixture(params=["format2", "format1"])
+def either_format(request, trial):
+    """The 8-second trial recorded now (format 2), and the format-1 golden file."""
+    if request.param == "format2":
+        return trial
+    return GOLDEN_FORMAT_1, trial_messages(1.2, seed=11)
+
+
+def test_truncated_files_never_crash_and_give_a_prefix_of_the_data(either_format, tmp_path):
+    path, messages = either_format
     data = path.read_bytes()
     grouped = by_topic(messages)
     with open(path, "rb") as stream:
@@ -70,6 +79,25 @@ def test_truncation_warns_how_much_was_lost(trial, tmp_path):
     assert 0 < recording.loss.unreadable_seconds < 1.0
     assert recording.loss.unreadable_bytes > 1000
     assert 1.0 < recording.loss.stopped_at < 8.0
+
+
+def test_diagnostics_in_one_layout_decode_as_in_several():
+    """Structs of the first message's layout give the columns the dicts give."""
+    topic = TOPICS["/mca/diagnostics"]
+    same = [{"t": k / 100, "step_ms": 0.5 + k, "iterations": k % 4, "status": "solved",
+             "objective": "NaN" if k == 3 else 1.5, "fallback": k == 2} for k in range(40)]
+    mixed = [*same, {"t": 0.4, "step_ms": 0.1, "extra": None}]
+    a = decode_topic(topic, [encode_message(topic, m) for m in same])
+    b = decode_topic(topic, [encode_message(topic, m) for m in mixed])
+    assert list(a.columns) == [c for c in b.columns if c != "extra"] and not a.errors
+    for label, column in a.columns.items():
+        assert np.array_equal(column, b.columns[label][:40], equal_nan=True) if isinstance(
+            column, np.ndarray) else column == b.columns[label][:40], label
+    assert a.columns["iterations"].dtype == float and np.isnan(a.columns["objective"][3])
+    assert a.columns["status"] == ["solved"] * 40 and a.columns["fallback"][2] is True
+    bad = [*same[:5], {"t": 0.05, "iterations": 1}, *same[6:]]  # no step_ms
+    c = decode_topic(topic, [encode_message(topic, m) for m in bad])
+    assert [i for i, _ in c.errors] == [5] and "step_ms" in c.errors[0][1]
 
 
 def test_a_corrupt_chunk_in_the_middle_loses_only_that_chunk(trial, tmp_path):
