@@ -122,46 +122,43 @@ def _chunk_indexes(scan: Scan, problems: ProblemLog) -> None:
 
 
 def _attachment_indexes(scan: Scan, problems: ProblemLog) -> None:
-    records = {offset: (length, a) for (offset, length), a in
-               zip(scan.attachment_records, scan.attachments, strict=True)}
-    for index in scan.summary.attachment_indexes:
-        found = records.pop(index.offset, None)
-        if found is None:
-            problems.add("summary", f"attachment index {index.name!r} points at byte "
-                         f"{index.offset}, where no attachment record starts")
-            continue
-        length, attachment = found
-        differs = _differences([
-            ("length", index.length, length), ("name", index.name, attachment.name),
-            ("media_type", index.media_type, attachment.media_type),
-            ("create_time", index.create_time, attachment.create_time),
-            ("log_time", index.log_time, attachment.log_time),
-            ("data_size", index.data_size, len(attachment.data)),
-        ])
-        if differs:
-            problems.add("summary", f"attachment index of byte {index.offset} differs from the "
-                         f"attachment: {differs}")
-    for offset, (_, attachment) in records.items() if scan.summary.attachment_indexes else ():
-        problems.add("summary", f"attachment {attachment.name!r} (byte {offset}) has no index")
+    _indexed_records("attachment", scan.summary.attachment_indexes,
+                     scan.attachment_records, scan.attachments, problems,
+                     lambda index, length, a: [
+                         ("length", index.length, length), ("name", index.name, a.name),
+                         ("media_type", index.media_type, a.media_type),
+                         ("create_time", index.create_time, a.create_time),
+                         ("log_time", index.log_time, a.log_time),
+                         ("data_size", index.data_size, len(a.data))])
 
 
 def _metadata_indexes(scan: Scan, problems: ProblemLog) -> None:
-    records = {offset: (length, m) for (offset, length), m in
-               zip(scan.metadata_records, scan.metadata, strict=True)}
-    for index in scan.summary.metadata_indexes:
-        found = records.pop(index.offset, None)
-        if found is None:
-            problems.add("summary", f"metadata index {index.name!r} points at byte "
-                         f"{index.offset}, where no metadata record starts")
+    _indexed_records("metadata", scan.summary.metadata_indexes, scan.metadata_records,
+                     scan.metadata, problems,
+                     lambda index, length, m: [("length", index.length, length),
+                                               ("name", index.name, m.name)])
+
+
+def _indexed_records(kind: str, indexes: list, places: list[tuple[int, int]], records: list,
+                     problems: ProblemLog, fields: Any) -> None:
+    """Hold each index (``offset``, ``name``, ...) against the record at its offset.
+
+    ``fields(index, length, record)`` gives (name, said by the index, found) to compare.
+    """
+    found = {offset: (length, record)
+             for (offset, length), record in zip(places, records, strict=True)}
+    for index in indexes:
+        place = found.pop(index.offset, None)
+        if place is None:
+            problems.add("summary", f"{kind} index {index.name!r} points at byte "
+                         f"{index.offset}, where no {kind} record starts")
             continue
-        differs = _differences([("length", index.length, found[0]),
-                                ("name", index.name, found[1].name)])
+        differs = _differences(fields(index, *place))
         if differs:
-            problems.add("summary", f"metadata index of byte {index.offset} differs from the "
+            problems.add("summary", f"{kind} index of byte {index.offset} differs from the "
                          f"record: {differs}")
-    for offset, (_, metadata) in records.items() if scan.summary.metadata_indexes else ():
-        problems.add("summary", f"metadata record {metadata.name!r} (byte {offset}) has no "
-                     "index")
+    for offset, (_, record) in found.items() if indexes else ():
+        problems.add("summary", f"{kind} record {record.name!r} (byte {offset}) has no index")
 
 
 def _statistics(scan: Scan, problems: ProblemLog) -> None:

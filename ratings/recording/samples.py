@@ -148,14 +148,9 @@ class SampleLayout:
                            f"{float(values[row, leaf.start + column])!r} {why}")
 
     def encode(self, values: np.ndarray) -> tuple[bytes, np.ndarray]:
-        """Encode a checked block as CDR messages; return them joined and each one's end offset.
+        """Encode a checked block as CDR messages (:meth:`CdrLayout.encode_rows`).
 
-        Returns
-        -------
-        payloads : bytes
-            The n messages, concatenated.
-        ends : numpy.ndarray
-            Shape (n,), int64: end offset of message i in ``payloads``.
+        Returns the n messages joined, and each one's end offset in them (int64).
         """
         return cdr_layout(self.topic).encode_rows(values)
 
