@@ -49,7 +49,13 @@ def trial_paths(folder: Path) -> list[Path]:
 
 
 def make_trials(folder: Path, seconds: float) -> list[Path]:
-    """Write the 9 trials with the recorder importable here (``PYTHONPATH``), once."""
+    """Write the 9 trials with the recorder importable here (``PYTHONPATH``), once.
+
+    The trial comes from the same tree's ``benchmarks/_synthetic_trial.py`` (its APIs).
+    """
+    import ratings
+
+    sys.path.insert(0, str(Path(ratings.__file__).parents[1] / "benchmarks"))
     from _synthetic_trial import CALIBRATION, trial_messages
 
     from ratings.recording.metadata import TrialMetadata

@@ -203,6 +203,12 @@ class Recorder:
         """
         if self._sink is not None:
             raise RecordingError(f"{self.path}: recorder already started")
+        # Everything is prepared before the file is created, and its first bytes go out in one
+        # write right after: a process killed in between leaves an empty file, so that window
+        # is kept to the few records' serialisation (the directory is fsync-ed after).
+        schemas = [(topic, *_schema(topic)) for topic in TOPICS.values()]
+        library = f"{software_version()} (mcap-python {mcap_version})"
+        record = self.metadata.to_record() | {"format_version": FORMAT_VERSION}
         try:
             self._stream = open(self.path, "xb")  # noqa: SIM115  (closed in finish)
         except FileExistsError:
@@ -213,26 +219,15 @@ class Recorder:
             raise RecordingNotFoundError(
                 f"{self.path}: folder {self.path.parent} does not exist"
             ) from None
-        fsync_directory(self.path.parent)
         sink = _Sink(self._stream, self.chunk_seconds)
-        sink.writer.start(profile="", library=f"{software_version()} (mcap-python {mcap_version})")
-        for topic in TOPICS.values():
-            if topic.fixed_layout:
-                layout = cdr_layout(topic)
-                schema = (layout.schema_name, SchemaEncoding.ROS2, layout.schema_text.encode())
-                encoding = MessageEncoding.CDR
-            else:
-                schema = (topic.schema_name, SchemaEncoding.JSONSchema,
-                          _json_bytes(json_schema(topic)))
-                encoding = MessageEncoding.JSON
+        sink.writer.start(profile="", library=library)
+        for topic, schema, encoding in schemas:
             schema_id = sink.writer.register_schema(*schema, chunk_group=topic.chunk_group)
             self._channels[topic.name] = sink.writer.register_channel(
                 topic.name, encoding, schema_id, self._channel_metadata(topic),
                 chunk_group=topic.chunk_group,
             )
-        sink.writer.add_metadata(
-            TRIAL_RECORD, self.metadata.to_record() | {"format_version": FORMAT_VERSION}
-        )
+        sink.writer.add_metadata(TRIAL_RECORD, record)
         for attachment in self.attachments:
             sink.writer.add_attachment(
                 attachment.create_time_ns,
@@ -242,6 +237,7 @@ class Recorder:
                 attachment.data,
             )
         sink.flush()
+        fsync_directory(self.path.parent)
         self._sink = sink
         if self.writer_thread:
             self._queue = queue.Queue(maxsize=self.queue_size)
@@ -468,6 +464,16 @@ def _topic(topic: str | Topic) -> Topic:
         raise MessageError(
             f"unknown topic {topic!r}; expected one of {', '.join(TOPICS)}"
         ) from None
+
+
+def _schema(topic: Topic) -> tuple[tuple[str, str, bytes], str]:
+    """Return a topic's schema (name, encoding, data) and message encoding in format 2."""
+    if topic.fixed_layout:
+        layout = cdr_layout(topic)
+        return (layout.schema_name, SchemaEncoding.ROS2,
+                layout.schema_text.encode()), MessageEncoding.CDR
+    return (topic.schema_name, SchemaEncoding.JSONSchema,
+            _json_bytes(json_schema(topic))), MessageEncoding.JSON
 
 
 def _json_message(topic: Topic, message: Mapping[str, Any]) -> bytes:
