@@ -3,10 +3,13 @@
 Subpackages, each above the ones it may import (``lint-imports`` checks it)::
 
     cli                                   the manoeuvre, sim and mca commands
-    realtime | emulator | hybrid          100 Hz runner and bench; emulated simulator; MCA_HYB
+    realtime | emulator | hybrid | sweep  100 Hz runner and bench; emulated simulator; MCA_HYB;
+                                          tuning sweeps on Dask
     filter | mpc | offline                MCA_FILT, MCA_MPC/MCA_OPT, MCA_OFF (independent)
-    link | manoeuvres                     the simulator link (UDP); courses and recorded drives
-    mca                                   the interface every MCA implements, its registry
+    link | manoeuvres | cue_targets       the simulator link (UDP); courses and recorded drives;
+                                          tuning/evaluation drive sets and preset targets
+    mca | cue_scores                      the interface every MCA implements, its registry;
+                                          the six-channel scores of a run
     vestibular | simulator | process_tuning
     motion                                the motion containers every part shares
     exceptions

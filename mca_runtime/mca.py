@@ -14,11 +14,17 @@ optimal control solved offline, then played back), ``hyb`` (MCA_HYB, ch. 8).
 
 from __future__ import annotations
 
+import dataclasses
+import hashlib
 from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass, field
 from importlib import import_module
+from pathlib import Path
 from typing import Protocol
 
+import numpy as np
+
+import protocols
 from mca_runtime.exceptions import McaRuntimeError
 from mca_runtime.motion import SimCommand, SimMotion, VehicleMotion, VehicleSample
 from mca_runtime.simulator.definition import SimulatorDefinition
@@ -29,7 +35,9 @@ __all__ = [
     "McaRun",
     "McaStep",
     "StreamingMca",
+    "json_ready",
     "make_mca",
+    "protocol_file_sha256",
     "run_streaming",
 ]
 
@@ -87,6 +95,15 @@ class StreamingMca(Protocol):
     def step(self, sample: VehicleSample) -> McaStep:
         """Advance one cycle with the newest vehicle sample."""
 
+    def resolved_config(self) -> dict[str, object]:
+        """Everything the MCA was built from, resolved (the provenance of a recording).
+
+        JSON-ready: the kind, the preset name(s), every number the MCA uses after defaults,
+        presets and parameters were merged (weights, horizons, filter frequencies, ...), the
+        solver and its settings, and under ``files`` the sha256 of each parameter file read
+        (file name → hex digest). Recordings store it (``mca_config``).
+        """
+
 
 @dataclass(frozen=True, eq=False)
 class McaRun:
@@ -126,6 +143,28 @@ def run_streaming(
         diagnostics.append(result.diagnostics)
         events.extend(result.events)
     return McaRun(SimMotion.from_commands(commands), diagnostics, events)
+
+
+def json_ready(value: object) -> object:
+    """Turn a configuration (dataclasses, arrays, tuples, paths) into JSON types."""
+    if dataclasses.is_dataclass(value) and not isinstance(value, type):
+        return {f.name: json_ready(getattr(value, f.name)) for f in dataclasses.fields(value)}
+    if isinstance(value, Mapping):
+        return {str(k): json_ready(v) for k, v in value.items()}
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, list | tuple):
+        return [json_ready(v) for v in value]
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, Path):
+        return str(value)
+    return value
+
+
+def protocol_file_sha256(kind: str, name: str) -> str:
+    """sha256 (hex) of the shipped data file ``protocols/<kind>/<name>`` (for provenance)."""
+    return hashlib.sha256(protocols.data_path(kind, name).read_bytes()).hexdigest()
 
 
 MCA_FACTORIES: dict[str, str] = {

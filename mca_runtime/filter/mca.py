@@ -41,12 +41,17 @@ from collections.abc import Mapping
 import numpy as np
 
 from mca_runtime.exceptions import McaConfigError
-from mca_runtime.filter.config import FilterMcaConfig, Washout, load_filter_config
+from mca_runtime.filter.config import (
+    DEFAULTS_FILE,
+    FilterMcaConfig,
+    Washout,
+    load_filter_config,
+)
 from mca_runtime.filter.prepositioning import Prepositioning
 from mca_runtime.filter.sections import PositionSection, Section, high_pass, low_pass
 from mca_runtime.filter.supervision import WorkspaceSupervisor
 from mca_runtime.filter.tilt import Tilt
-from mca_runtime.mca import McaEvent, McaStep
+from mca_runtime.mca import McaEvent, McaStep, json_ready, protocol_file_sha256
 from mca_runtime.motion import SAMPLE_TIME, SimCommand, VehicleMotion, VehicleSample
 from mca_runtime.simulator.definition import SimulatorDefinition
 
@@ -74,14 +79,17 @@ class FilterMca:
         From :func:`~mca_runtime.filter.config.load_filter_config`.
     dt : float
         Sample time [s].
+    preset : str, optional
+        Name of the ``[presets.NAME]`` table the configuration was built with (provenance).
     """
 
     kind = "filt"
 
     def __init__(
-        self, definition: SimulatorDefinition, config: FilterMcaConfig, dt: float = SAMPLE_TIME
+        self, definition: SimulatorDefinition, config: FilterMcaConfig, dt: float = SAMPLE_TIME,
+        preset: str | None = None,
     ) -> None:
-        self.definition, self.config, self.dt = definition, config, dt
+        self.definition, self.config, self.dt, self.preset = definition, config, dt, preset
         self._gravity = float(definition.gravity)
         s, d, w = config.scaling, config.divider, config.washout
         self._gains = (s.k_x, s.k_y, s.k_z, s.k_phi, s.k_theta, s.k_psi)
@@ -100,6 +108,11 @@ class FilterMca:
         self.prepositioning = Prepositioning(config.prepositioning, dt)
         self.supervisor = WorkspaceSupervisor(definition, config.supervision, dt)
         self.reset()
+
+    def resolved_config(self) -> dict[str, object]:
+        """Preset, every filter number (SI units, rad) and the defaults file's sha256."""
+        return {"kind": self.kind, "preset": self.preset, "config": json_ready(self.config),
+                "files": {DEFAULTS_FILE: protocol_file_sha256("mca", DEFAULTS_FILE)}}
 
     def reset(self) -> None:
         """Neutral pose at rest; every filter at rest."""
@@ -249,4 +262,4 @@ def make_filter_mca(
                 f"MCA filt parameter 'prepositioning.{name}': expected less than half the "
                 f"tripod x range ({0.5 * reach:.3f} m of {definition.name}), got {offset} m"
             )
-    return FilterMca(definition, config)
+    return FilterMca(definition, config, preset=params.get("preset"))

@@ -61,7 +61,7 @@ from mca_runtime.hybrid.reference_db import (
     load_reference,
 )
 from mca_runtime.manoeuvres.course_file import load_course
-from mca_runtime.mca import McaStep
+from mca_runtime.mca import McaStep, json_ready
 from mca_runtime.motion import SAMPLE_TIME, SimCommand, VehicleMotion, VehicleSample
 from mca_runtime.simulator.definition import SimulatorDefinition
 
@@ -102,6 +102,7 @@ class HybridMca:
                  filter_mca: FilterMca, matching: MatchingConfig | None = None,
                  prepositioning: bool = True) -> None:
         self.definition, self.database, self.filter = definition, database, filter_mca
+        self.prepositioning = prepositioning
         self.dt = filter_mca.dt
         vehicle = database.vehicle
         self.matcher = PositionMatcher(vehicle.p, vehicle.speed, self.dt, matching)
@@ -116,6 +117,21 @@ class HybridMca:
         self._last = database.n - 1
         self.supervisor = WorkspaceSupervisor(definition, filter_mca.config.supervision, self.dt)
         self.reset()
+
+    def resolved_config(self) -> dict[str, object]:
+        """Return the reference database, matching, pre-positioning and the filter MCA used."""
+        return {
+            "kind": self.kind,
+            "reference": {"course": self.database.course,
+                          "drivers": list(self.database.drivers),
+                          "preset": self.database.preset, "reserve": self.database.reserve,
+                          "solver": json_ready(self.database.solver),
+                          "sha256": self.database.sha256,
+                          "simulator_sha256": self.database.simulator_sha256},
+            "matching": json_ready(self.matcher.config),
+            "prepositioning": self.prepositioning,
+            "filter": self.filter.resolved_config(),
+        }
 
     def reset(self) -> None:
         """Start of the reference, neutral pose at rest, filters at rest."""

@@ -8,7 +8,10 @@ validates the whole and names the parameter in every error.
 Parameters: ``horizons`` (``Hp,Hu,Hc``), ``weights`` (preset), ``normalise`` (yes/no),
 ``prediction`` (``constant``/``ideal``), ``reference_limits`` (yes/no), ``solver``
 (``daqp``/``osqp``), ``time_limit_ms``, ``stroke_margin``, ``velocity_margin``,
-``acceleration_margin``, ``dof_margin``, ``slack_weight``, ``slack_max``.
+``acceleration_margin``, ``dof_margin``, ``slack_weight``, ``slack_max``,
+``tilt_rate_max_deg_s`` and ``angular_acceleration_max_deg_s2`` (a number, or ``off`` for
+the Table 2.2 limit), and single weights ``Q.f_x``, ``R.hexapod_phi``, ``S.…``, ``T.…``
+replacing the preset's (:func:`~mca_runtime.mpc.weights.load_weights`).
 """
 
 from __future__ import annotations
@@ -24,6 +27,7 @@ import protocols
 from mca_runtime.exceptions import McaConfigError
 from mca_runtime.mpc.backends import BACKENDS
 from mca_runtime.mpc.qp import ConstraintSettings, Horizons
+from mca_runtime.mpc.weights import override_keys
 
 __all__ = ["DEFAULTS_FILE", "PARAMETERS", "MpcConfig", "mpc_config"]
 
@@ -33,9 +37,9 @@ PREDICTIONS = ("constant", "ideal")
 PARAMETERS = (
     "horizons", "weights", "normalise", "prediction", "reference_limits", "solver",
     "time_limit_ms", "stroke_margin", "velocity_margin", "acceleration_margin", "dof_margin",
-    "slack_weight", "slack_max",
+    "slack_weight", "slack_max", "tilt_rate_max_deg_s", "angular_acceleration_max_deg_s2",
 )
-"""MCA parameters the MPC kinds accept."""
+"""MCA parameters the MPC kinds accept (besides the single weights ``Q.f_x``, …)."""
 _MARGINS = ("stroke_margin", "velocity_margin", "acceleration_margin", "dof_margin")
 
 
@@ -50,6 +54,8 @@ class MpcConfig:
     horizons : Horizons
     weights : str
         Preset of ``mpc-weights.toml``.
+    weight_overrides : tuple of (str, float)
+        Single weights replacing the preset's (``("R.hexapod_phi", 0.05)``), sorted by name.
     normalise : bool or None
         Apply eq. 5.39-5.40 (``None``: as the preset says).
     prediction : str
@@ -66,6 +72,7 @@ class MpcConfig:
     kind: str
     horizons: Horizons
     weights: str
+    weight_overrides: tuple[tuple[str, float], ...]
     normalise: bool | None
     prediction: str
     reference_limits: tuple[float, float] | None
@@ -103,6 +110,16 @@ def _number(name: str, value: object, low: float = 0.0) -> float:
     return number
 
 
+def _optional_degrees(name: str, value: object) -> float | None:
+    """Convert a bound in degrees [°/s, °/s²] to radians; ``None`` for ``off``/``false``."""
+    if value is False or str(value).strip().lower() in ("off", "false", "no"):
+        return None
+    degrees = _number(name, value)
+    if degrees <= 0:
+        raise McaConfigError(f"parameter {name}: expected a number > 0 or off, got {value!r}")
+    return math.radians(degrees)
+
+
 def _horizons(value: object) -> Horizons:
     parts = value if isinstance(value, list) else str(value).split(",")
     try:
@@ -130,11 +147,12 @@ def mpc_config(kind: str, params: Mapping[str, str] | None = None) -> MpcConfig:
         expected).
     """
     params = dict(params or {})
-    unknown = sorted(set(params) - set(PARAMETERS))
+    unknown = sorted(set(params) - set(PARAMETERS) - set(override_keys()))
     if unknown:
         raise McaConfigError(
             f"MCA {kind}: unknown parameter(s) {', '.join(unknown)}; "
-            f"accepted: {', '.join(PARAMETERS)}"
+            f"accepted: {', '.join(PARAMETERS)} and single weights TABLE.key (Q.f_x, "
+            f"R.hexapod_phi, S.hexapod_phi_dot, T.tripod_x_ddot, ...)"
         )
     defaults = _defaults()
     if kind not in ("mpc", "opt") or kind not in defaults:
@@ -168,6 +186,10 @@ def mpc_config(kind: str, params: Mapping[str, str] | None = None) -> MpcConfig:
             slack_weight=_number("slack_weight", values["slack_weight"]),
             slack_max=_number("slack_max", values["slack_max"]),
             translational_change=np.asarray(values["translational_change"], dtype=float),
+            tilt_rate_max=_optional_degrees("tilt_rate_max_deg_s",
+                                            values["tilt_rate_max_deg_s"]),
+            angular_acceleration_max=_optional_degrees(
+                "angular_acceleration_max_deg_s2", values["angular_acceleration_max_deg_s2"]),
         )
     except McaConfigError as error:
         raise McaConfigError(f"parameter {error}") from None
@@ -175,6 +197,9 @@ def mpc_config(kind: str, params: Mapping[str, str] | None = None) -> MpcConfig:
         kind=kind,
         horizons=_horizons(values["horizons"]),
         weights=str(values["weights"]),
+        weight_overrides=tuple(sorted(
+            (key, _number(key, value)) for key, value in params.items()
+            if key in override_keys())),
         normalise=None if values["normalise"] is None else _flag("normalise", values["normalise"]),
         prediction=prediction,
         reference_limits=limits,

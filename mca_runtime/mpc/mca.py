@@ -41,10 +41,10 @@ import numpy as np
 from threadpoolctl import ThreadpoolController
 
 from mca_runtime.exceptions import McaConfigError, McaRuntimeError
-from mca_runtime.mca import McaEvent, McaStep
+from mca_runtime.mca import McaEvent, McaStep, protocol_file_sha256
 from mca_runtime.motion import SimCommand, VehicleMotion, VehicleSample
 from mca_runtime.mpc.backends import QpBackend, QpProblem, QpSolution, make_backend
-from mca_runtime.mpc.config import MpcConfig, mpc_config
+from mca_runtime.mpc.config import DEFAULTS_FILE, MpcConfig, mpc_config
 from mca_runtime.mpc.model import (
     KIN,
     N_INPUT,
@@ -54,8 +54,9 @@ from mca_runtime.mpc.model import (
     dof_velocity,
 )
 from mca_runtime.mpc.qp import CondensedMpcQp
-from mca_runtime.mpc.weights import load_weights
+from mca_runtime.mpc.weights import WEIGHTS_FILE, as_tables, load_weights
 from mca_runtime.simulator.definition import SimulatorDefinition
+from mca_runtime.simulator.kinematics import cues_sample, simplified_specific_force_sample
 
 __all__ = [
     "ConstantPrediction",
@@ -242,13 +243,51 @@ class MpcMca:
         self.kind = config.kind
         self.definition, self.config, self.prediction = definition, config, prediction
         self.model = PredictionModel.create(definition.gravity)
-        weights = load_weights(config.weights, definition, config.normalise)
+        weights = load_weights(config.weights, definition, config.normalise,
+                               dict(config.weight_overrides))
         self.qp = CondensedMpcQp(
             self.model, definition, config.horizons, weights, config.constraints
         )
         self.backend = backend or make_backend(config.solver, config.time_limit)
         self.on_qp: Callable[[QpProblem, QpSolution], None] | None = None
         self.reset()
+
+    def resolved_config(self) -> dict[str, object]:
+        """Return everything this MCA was built from (``StreamingMca.resolved_config``).
+
+        The preset and the final diagonal weights of eq. 5.37 (SI units, after overrides
+        and normalisation), horizons, prediction, reference limits, constraint settings,
+        solver and its time limit, and the sha256 of ``mpc.toml`` and ``mpc-weights.toml``.
+        """
+        config, settings, weights = self.config, self.config.constraints, self.qp.weights
+        return {
+            "kind": self.kind,
+            "preset": config.weights,
+            "weight_overrides": dict(config.weight_overrides),
+            "weights_label": weights.name,
+            "weights": as_tables(weights),
+            "horizons": {"Hp": config.horizons.prediction, "Hu": config.horizons.control,
+                         "Hc": config.horizons.constraint},
+            "prediction": self.prediction.name,
+            "reference_limits": None if config.reference_limits is None else {
+                "specific_force_m_s2": config.reference_limits[0],
+                "yaw_rate_rad_s": config.reference_limits[1]},
+            "constraints": {
+                "stroke_margin": settings.stroke_margin,
+                "velocity_margin": settings.velocity_margin,
+                "acceleration_margin": settings.acceleration_margin,
+                "dof_margin": settings.dof_margin,
+                "slack_weight": settings.slack_weight,
+                "slack_max": settings.slack_max,
+                "translational_change_m_s2": settings.translational_change.tolist(),
+                "tilt_rate_max_rad_s": settings.tilt_rate_max,
+                "angular_acceleration_max_rad_s2": settings.angular_acceleration_max,
+            },
+            "solver": {"name": getattr(self.backend, "name", config.solver),
+                       "time_limit_ms": 1e3 * config.time_limit},
+            "files": {name: protocol_file_sha256("mca", name)
+                      for name in (DEFAULTS_FILE, WEIGHTS_FILE)},
+        }
 
     def reset(self) -> None:
         """Neutral pose at rest; vestibular states steady under gravity; no plan."""
@@ -337,6 +376,11 @@ class MpcMca:
         self._x_vehicle = self.model.vehicle_a_d @ self._x_vehicle \
             + self.model.vehicle_b_d @ current
         self._step += 1
+        full, _ = cues_sample(self.definition, command.pos, command.vel, command.acc)
+        neglected = full - simplified_specific_force_sample(self.definition, command.pos,
+                                                            command.acc)
+        for axis, value in zip("xyz", neglected.tolist(), strict=True):
+            diagnostics[f"eq5_5_{axis}"] = value  # the terms eq. 5.4 neglects [m/s²]
         diagnostics["fallback"] = fallback
         diagnostics["plan_index"] = self._plan_index
         return McaStep(command, diagnostics, events)

@@ -143,6 +143,13 @@ class ConstraintSettings:
     translational_change : numpy.ndarray
         (5,) bound on |Δu| of the translational accelerations per step (hexapod x, y, z,
         tripod x, y) [m/s² per step].
+    tilt_rate_max : float or None
+        Bound on |φ̇_TH| and |θ̇_TH| below the Table 2.2 rate limits [rad/s] (tilt
+        coordination below the rotational perception threshold, ch. 3.3); ``None``: Table 2.2.
+    angular_acceleration_max : float or None
+        Bound on the angular acceleration of all four Cardan rates (``|Δu|/T``) below the
+        Table 2.2 limits [rad/s²]: it bounds the tangential acceleration ``ω̇ × r_CRP`` that
+        eq. 5.4 neglects (eq. 5.5); ``None``: Table 2.2.
     """
 
     stroke_margin: float
@@ -152,6 +159,8 @@ class ConstraintSettings:
     slack_weight: float
     slack_max: float
     translational_change: np.ndarray
+    tilt_rate_max: float | None = None
+    angular_acceleration_max: float | None = None
 
     def __post_init__(self) -> None:
         for name in ("stroke_margin", "velocity_margin", "acceleration_margin", "dof_margin"):
@@ -169,6 +178,10 @@ class ConstraintSettings:
                 f"translational_change: expected 5 positive bounds [m/s² per step], got {change}"
             )
         object.__setattr__(self, "translational_change", change)
+        for name in ("tilt_rate_max", "angular_acceleration_max"):
+            value = getattr(self, name)
+            if value is not None and not value > 0:
+                raise McaConfigError(f"{name}: expected a bound > 0 or None, got {value!r}")
 
 
 @dataclass(frozen=True)
@@ -317,6 +330,8 @@ class CondensedMpcQp:
         }
         u_max = DOF_VELOCITY_FROM_INPUT.T @ limits.velocity \
             + DOF_ACCELERATION_FROM_INPUT.T @ limits.acceleration
+        if settings.tilt_rate_max is not None:  # φ̇_TH, θ̇_TH are inputs 0, 1 (eq. 5.3)
+            u_max[0:2] = np.minimum(u_max[0:2], settings.tilt_rate_max)
         limit_of = {
             "input": (u_max, 1.0),
             "dof_position": (limits.position, 1.0 - settings.dof_margin),
@@ -380,10 +395,11 @@ class CondensedMpcQp:
         act_pattern[:, 3:9] = hexapod[:, None, :]
         if not np.all(self.a_pattern[:, :n_u].any(axis=1)):
             raise AssertionError("a constraint row does not depend on ΔU")  # construction bug
-        change_bound = np.concatenate((
-            dt * (DOF_VELOCITY_FROM_INPUT.T @ limits.acceleration)[:4],
-            settings.translational_change,
-        ))
+        angular_acceleration = (DOF_VELOCITY_FROM_INPUT.T @ limits.acceleration)[:4]
+        if settings.angular_acceleration_max is not None:
+            angular_acceleration = np.minimum(angular_acceleration,
+                                              settings.angular_acceleration_max)
+        change_bound = np.concatenate((dt * angular_acceleration, settings.translational_change))
         self._lb = np.concatenate((-np.tile(change_bound, hu),
                                    np.full(self.n_slack, -settings.slack_max)))
         self._ub = -self._lb

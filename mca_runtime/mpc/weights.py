@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import math
 import tomllib
+from collections.abc import Mapping
 from dataclasses import dataclass
 
 import numpy as np
@@ -27,7 +28,8 @@ from mca_runtime.mpc.model import INPUT_NAMES, PERCEIVED_NAMES, STATE_NAMES
 from mca_runtime.simulator.definition import SimulatorDefinition
 from mca_runtime.vestibular.models import PerceptionThresholds
 
-__all__ = ["WEIGHTS_FILE", "MpcWeights", "load_weights", "preset_names"]
+__all__ = ["WEIGHTS_FILE", "MpcWeights", "as_tables", "load_weights", "override_keys",
+           "preset_names"]
 
 WEIGHTS_FILE = "mpc-weights.toml"
 """The shipped presets, in ``protocols/mca``."""
@@ -35,6 +37,12 @@ WEIGHTS_FILE = "mpc-weights.toml"
 _Q_KEYS = PERCEIVED_NAMES
 _R_KEYS = STATE_NAMES
 _S_KEYS = INPUT_NAMES
+_TABLE_KEYS = {"Q": _Q_KEYS, "R": _R_KEYS, "S": _S_KEYS, "T": _S_KEYS}
+
+
+def override_keys() -> tuple[str, ...]:
+    """Names of the single-weight overrides: ``Q.f_x``, ``R.hexapod_phi``, ``S.…``, ``T.…``."""
+    return tuple(f"{table}.{key}" for table, keys in _TABLE_KEYS.items() for key in keys)
 
 
 @dataclass(frozen=True, eq=False)
@@ -93,7 +101,10 @@ def _table(preset: dict, name: str, table: str, keys: tuple[str, ...]) -> np.nda
 
 
 def load_weights(
-    name: str, definition: SimulatorDefinition, normalise: bool | None = None
+    name: str,
+    definition: SimulatorDefinition,
+    normalise: bool | None = None,
+    overrides: Mapping[str, float] | None = None,
 ) -> MpcWeights:
     """Load preset ``name`` and return the weights of eq. 5.37.
 
@@ -106,6 +117,10 @@ def load_weights(
     normalise : bool, optional
         Apply eq. 5.39-5.40 (treat the numbers as factors κ, ξ). Default: as the preset's
         ``values`` key says (``"factors"`` → normalise, ``"weights"`` → use as printed).
+    overrides : mapping, optional
+        Single numbers replacing the preset's, keyed ``TABLE.key`` (:func:`override_keys`),
+        in the preset's units (before any normalisation); a ``T`` override replaces
+        ``t_over_s · S`` for that input.
 
     Raises
     ------
@@ -134,11 +149,23 @@ def load_weights(
     r = _table(preset, name, "R", _R_KEYS)
     s = _table(preset, name, "S", _S_KEYS)
     t = _table(preset, name, "T", _S_KEYS) if "T" in preset else float(t_over_s) * s
+    arrays = {"Q": q, "R": r, "S": s, "T": t}
+    for key, value in (overrides or {}).items():
+        table, _, entry = key.partition(".")
+        if table not in arrays or entry not in _TABLE_KEYS[table]:
+            raise McaConfigError(f"weights: unknown weight {key!r}; expected TABLE.key with "
+                                 f"TABLE one of Q, R, S, T and a key of that table")
+        if not (math.isfinite(value) and value >= 0):
+            raise McaConfigError(f"weight {key}: expected a number >= 0, got {value!r}")
+        if table == "S" and "T" not in preset and f"T.{entry}" not in (overrides or {}):
+            arrays["T"][_TABLE_KEYS["T"].index(entry)] = float(t_over_s) * value
+        arrays[table][_TABLE_KEYS[table].index(entry)] = value
     if normalise is None:
         normalise = values == "factors"
     if normalise:
         q, r, s, t = _normalised(q, r, s, t, definition)
-    label = f"{name}{' (normalised, eq. 5.39-5.40)' if normalise else ''}"
+    label = (f"{name}{f' with {len(overrides)} weight(s) overridden' if overrides else ''}"
+             f"{' (normalised, eq. 5.39-5.40)' if normalise else ''}")
     return MpcWeights(label, q, r, s, t)
 
 
@@ -155,3 +182,11 @@ def _normalised(q, r, s, t, definition: SimulatorDefinition):
     s_max = np.array([maximum[k] for k in _S_KEYS])
     return q / tau**2, r / r_max**2, s / s_max**2, t / s_max**2
 
+
+
+def as_tables(weights: MpcWeights) -> dict[str, dict[str, float]]:
+    """Return the final weights by table and key (SI units), e.g. for provenance."""
+    return {
+        table: dict(zip(keys, getattr(weights, table.lower()).tolist(), strict=True))
+        for table, keys in _TABLE_KEYS.items()
+    }

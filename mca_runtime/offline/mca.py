@@ -44,11 +44,12 @@ from pathlib import Path
 import numpy as np
 
 from mca_runtime.exceptions import McaConfigError, McaRuntimeError
-from mca_runtime.mca import McaStep
+from mca_runtime.mca import McaStep, json_ready, protocol_file_sha256
 from mca_runtime.motion import SAMPLE_TIME, SimCommand, SimMotion, VehicleMotion, VehicleSample
 from mca_runtime.offline.ipm import IpmSettings, IterationRecord, solve_ipm
 from mca_runtime.offline.ocp import (
     DEFAULT_WEIGHTS,
+    WEIGHTS_FILE,
     OfflineWeights,
     load_offline_weights,
     offline_problem,
@@ -354,14 +355,31 @@ class OfflineMca:
     Parameters
     ----------
     solution : OfflineSolution
+    config : OfflineMcaConfig
+        What it was solved with (provenance).
+    weights : OfflineWeights
+        The weights of eq. 4.6 it was solved with (provenance).
     """
 
     kind = "off"
 
-    def __init__(self, solution: OfflineSolution) -> None:
-        self.solution = solution
+    def __init__(self, solution: OfflineSolution, config: OfflineMcaConfig,
+                 weights: OfflineWeights) -> None:
+        self.solution, self.config, self.weights = solution, config, weights
         self._t0 = float(solution.motion.t[0])
         self._first = True
+
+    def resolved_config(self) -> dict[str, object]:
+        """Preset, the weights of eq. 4.6, solver settings, the solution and the file sha256."""
+        return {
+            "kind": self.kind, "preset": self.config.preset,
+            "weights": {"q": self.weights.q.tolist(), "r": self.weights.r.tolist()},
+            "solver": {"name": "interior point (mca_runtime.offline.ipm)",
+                       **json_ready(self.config)},
+            "solution": {"status": self.solution.status, "objective": self.solution.objective,
+                         "margin": self.solution.margin, "key": self.solution.key},
+            "files": {WEIGHTS_FILE: protocol_file_sha256("mca", WEIGHTS_FILE)},
+        }
 
     def reset(self) -> None:
         """Back to the first sample (the summary is reported again on the next step)."""
@@ -418,4 +436,4 @@ def make_offline_mca(
         )
     solution = solve_offline(definition, vehicle_reference(manoeuvre), manoeuvre.t, config,
                              label=f"MCA off ({manoeuvre.name})")
-    return OfflineMca(solution)
+    return OfflineMca(solution, config, load_offline_weights(config.preset))
