@@ -53,6 +53,7 @@ __all__ = [
     "perceived_cues",
     "rest_cues",
     "score_cues",
+    "score_lines",
     "score_run",
 ]
 
@@ -257,3 +258,38 @@ def score_run(
                                  strict=True)),
         },
     )
+
+
+_LABELS = ("f_x", "f_y", "f_z", "ω_x", "ω_y", "ω_z")
+_UNITS = ("m/s²",) * 3 + ("rad/s",) * 3
+
+
+def score_lines(scores: dict) -> list[str]:
+    """Return the scores as the table ``mca run`` and ``mca bench`` print (six channels).
+
+    Parameters
+    ----------
+    scores : dict
+        :meth:`RunScores.as_dict` (also the ``scores`` of ``mca bench --json``).
+    """
+    cues = {name: np.array([values[c] for c in CUE_CHANNELS])
+            for name, values in scores["cues"].items()}
+    neglected = scores["neglected_eq5_5"]
+    lines = ["cue scores (vehicle vs simulator at the CRP; \"rest\" = a simulator that does not "
+             "move):",
+             f"  {'':26}" + "".join(f"{f'{c} [{u}]':>17}" for c, u in zip(_LABELS, _UNITS,
+                                                                          strict=True))]
+    for label, mine, rest in (("OMI rms (rest)", cues["physical"], cues["physical_rest"]),
+                              ("perceived OMI rms (rest)", cues["perceived"],
+                               cues["perceived_rest"])):
+        lines.append(f"  {label:26}" + "".join(f"{f'{m:.4f} ({r:.4f})':>17}"
+                                                for m, r in zip(mine, rest, strict=True)))
+    for label, share in (("false cues [% of time]", cues["false_share"]),
+                         ("missing cues [% of time]", cues["missing_share"]),
+                         ("missing at rest [%]", cues["missing_share_rest"])):
+        lines.append(f"  {label:26}" + "".join(f"{100 * v:17.2f}" for v in share))
+    lines.append("eq. 5.5 terms (neglected by eq. 5.4): max x, y, z "
+                 + ", ".join(f"{v:.3f}" for v in neglected["max_m_s2"].values())
+                 + f" m/s², any axis above {neglected['threshold_m_s2']} m/s² "
+                   f"{100 * neglected['share_above_threshold']:.2f} % of the time")
+    return lines

@@ -11,14 +11,17 @@ __all__ = ["register"]
 _DESCRIPTION = """\
 Run a whole manoeuvre through an MCA on the 100 Hz runner's stepping path and report the
 step time (p50/p99/max in ms, split into model update, QP build and solve for the MPC
-kinds), the steps over the 10 ms deadline, the solver status counts, the objective motion
-incongruence (OMI rms of vehicle reference minus simulator cues from the full kinematics)
-per channel, and the peak usage of every DoF and actuator limit checked with the nonlinear
-inverse kinematics. By default the steps run back to back (faster than real time, same
-commands as a batch run); --realtime paces them at 100 Hz and sends the previous plan when a
-step misses its deadline. MCA parameters go with --param KEY=VALUE (mpc/opt: horizons,
-solver, weights, normalise, prediction, reference_limits, time_limit_ms, *_margin,
-slack_weight, slack_max)."""
+kinds), the steps over the 10 ms deadline, the solver status counts, the cue scores on all
+six channels (OMI rms of vehicle reference minus simulator cues from the full kinematics,
+and the perceived OMI through the vestibular models, each beside a simulator at rest;
+false- and missing-cue time shares; the eq. 5.5 terms the MPC model neglects), the peak
+usage of every DoF and actuator limit checked with the nonlinear inverse kinematics, and
+the MCA's resolved configuration (with --json). By default the steps run back to back
+(faster than real time, same commands as a batch run); --realtime paces them at 100 Hz and
+sends the previous plan when a step misses its deadline. MCA parameters go with
+--param KEY=VALUE (mpc/opt: horizons, solver, weights, normalise, prediction,
+reference_limits, time_limit_ms, *_margin, slack_weight, slack_max, tilt_rate_max_deg_s,
+angular_acceleration_max_deg_s2, single weights Q.f_x, R.hexapod_phi, ...)."""
 
 
 def register(commands: CommandRegistry) -> None:
@@ -105,6 +108,8 @@ def _bench(args: argparse.Namespace) -> int:
 
 
 def _lines(result: dict) -> list[str]:
+    from mca_runtime.cue_scores import score_lines
+
     lines = [f"{result['mca']} on {result['manoeuvre']} ({result['simulator']}), "
              f"{result['steps']} steps, {result['mode']} mode, {result['priority']} priority"
              + (f", CPU wake-up latency {result['cpu_latency_us']} µs"
@@ -121,9 +126,7 @@ def _lines(result: dict) -> list[str]:
     lines.append(f"deadline {result['deadline_ms']:.1f} ms: {result['deadline_misses']} "
                  f"steps over, {result['fallbacks_sent']} fallbacks sent")
     lines.append(f"solver status: {result['solver_status']}")
-    lines.append("OMI rms: " + ", ".join(
-        f"{k} {v:.4f} {'m/s²' if k.startswith('f') else 'rad/s'}"
-        for k, v in result["omi_rms"].items()))
+    lines += score_lines(result["scores"])
     limits = result["limits"]
     lines.append(f"limits: {'all within' if limits['in_limits'] else 'EXCEEDED'}; peak DoF "
                  f"usage {limits['max_dof_usage']}, actuator usage {limits['max_actuator_usage']}")

@@ -6,8 +6,10 @@ mode paces the cycles and sends fallbacks). The result is a JSON-serialisable di
 percentiles (wall time, and in fast mode the thread's CPU time, which on a shared machine
 leaves out preemption) split into model update / QP build / solve (for MCAs that report
 them), deadline
-misses, solver status counts, the OMI rms per cue channel (vehicle reference minus the cues of
-the full kinematics, eq. 2.10/2.17) and the peak usage of every DoF and actuator limit checked
+misses, solver status counts, the six-channel cue scores of :mod:`mca_runtime.cue_scores`
+(``scores``: physical and perceived OMI beside a simulator at rest, false/missing cues, the
+eq. 5.5 terms neglected by the MPC model; ``omi_rms`` the physical OMI alone), the MCA's
+resolved configuration (``mca_config``) and the peak usage of every DoF and actuator limit checked
 with the nonlinear inverse kinematics. ``machine`` states the CPUs, the load average and the
 time the hypervisor gave to others while the run waited for its virtual CPUs (``steal_s``,
 from ``/proc/stat``; None where the system does not report it): a paced run's misses are
@@ -22,6 +24,7 @@ from collections.abc import Callable, Iterator, Mapping
 
 import numpy as np
 
+from mca_runtime.cue_scores import score_run
 from mca_runtime.mca import make_mca
 from mca_runtime.motion import CUE_CHANNELS, SimMotion, VehicleMotion
 from mca_runtime.realtime.runner import ManoeuvreSource, RunnerConfig, run
@@ -120,6 +123,7 @@ def bench_mca(
                                            if r.cpu_ms is not None])
     status = Counter(str(d["status"]) for d in diagnostics if "status" in d)
     check = check_workspace(definition, motion.pos, motion.vel, motion.acc)
+    scores = score_run(definition, vehicle, motion)
     peak_usage = check.peak_usage()
     worst = sorted(peak_usage.items(), key=lambda item: -item[1])[:5]
     qp = getattr(mca, "qp", None)
@@ -146,6 +150,8 @@ def bench_mca(
         "solver_status": dict(status),
         "events": dict(Counter(e.kind for e in report.events)),
         "omi_rms": omi_rms(vehicle, definition, motion),
+        "scores": scores.as_dict(),
+        "mca_config": mca.resolved_config(),
         "limits": {
             "in_limits": check.all_in_limits,
             "samples_out_of_limits": int(np.sum(~check.in_limits)),

@@ -5,9 +5,11 @@ The MCA (:func:`mca_runtime.mca.make_mca`) is stepped through the manoeuvre samp
 the command with the full kinematics (eq. 2.10, 2.17;
 :func:`mca_runtime.simulator.kinematics.cues`), the actuator states with the inverse kinematics and
 every limit checked (:func:`mca_runtime.simulator.workspace.check_workspace`); everything goes into
-one MCAP file (:func:`ratings.recording.run_recording.record_run`) and a summary is printed: the
-OMI rms per channel against the unscaled vehicle reference (Table 4.1), the MCA's events by kind,
-the peak fraction of every kind of limit used, and the step time.
+one MCAP file (:func:`ratings.recording.run_recording.record_run`), with the MCA's resolved
+configuration in the trial metadata (``mca_config``), and a summary is printed: the six-channel
+scores of :mod:`mca_runtime.cue_scores` (physical OMI of Table 4.1 and perceived OMI, each beside
+a simulator at rest, false- and missing-cue time shares, the eq. 5.5 terms), the MCA's events by
+kind, the peak fraction of every kind of limit used, and the step time.
 """
 
 from __future__ import annotations
@@ -34,18 +36,24 @@ the command with the full kinematics, thesis eq. 2.10/2.17), /sim/actuators (len
 velocities, accelerations, in-limits flag), /trial/events (e.g. workspace supervision
 stop/hold/fade) and /mca/diagnostics (step time and the MCA's own numbers).
 
-Then print a summary: the OMI rms per channel (vehicle minus simulator cues at the CRP,
-unscaled vehicle reference, as thesis Table 4.1), the events by kind, the peak fraction of
-each kind of limit used (DoF position/velocity/acceleration, actuator stroke/velocity/
-acceleration) and the step time.
+The trial metadata carries the MCA's resolved configuration (mca_config: preset, every
+weight, horizons, filter numbers, solver settings, sha256 of each parameter file); `cuelab
+recording check` shows it.
+
+Then print a summary on all six channels f_x, f_y, f_z, ω_x, ω_y, ω_z: the OMI rms (vehicle
+minus simulator cues at the CRP, unscaled vehicle reference, as thesis Table 4.1) and the
+perceived OMI rms (through the vestibular models of eq. 5.10), each beside that of a
+simulator at rest on the same drive; the time shares of false and missing cues (perceived
+cue above the 0.17 m/s² / 3 °/s threshold where the vehicle's is not, or of opposite sign);
+the terms eq. 5.4 neglects (eq. 5.5); the events by kind, the peak fraction of each kind of
+limit used (DoF position/velocity/acceleration, actuator stroke/velocity/acceleration) and
+the step time.
 
 MCA parameters are NAME=VALUE pairs (--param, repeatable); for filt see
 protocols/mca/filter-defaults.toml, e.g. --param k_x=0.3, --param preset=ch4.4,
 --param scaling=0.3, --param prepositioning.mode=speed. An existing --out file is never
 overwritten."""
 
-_CHANNELS = (("f_x", "m/s²"), ("f_y", "m/s²"), ("f_z", "m/s²"),
-             ("ω_x", "rad/s"), ("ω_y", "rad/s"), ("ω_z", "rad/s"))
 _LEVEL_NAMES = {"dof": ("position", "velocity", "acceleration"),
                 "actuator": ("stroke", "velocity", "acceleration")}
 
@@ -113,9 +121,9 @@ class _TimedMca:
 
 
 def _run(args: argparse.Namespace) -> int:
-    import numpy as np
     from tqdm import tqdm
 
+    from mca_runtime.cue_scores import score_run
     from mca_runtime.manoeuvres.catalogue import load_manoeuvre
     from mca_runtime.mca import make_mca, run_streaming
     from mca_runtime.simulator.actuators import actuator_states
@@ -123,7 +131,7 @@ def _run(args: argparse.Namespace) -> int:
     from mca_runtime.simulator.kinematics import cues
     from mca_runtime.simulator.workspace import check_workspace
     from ratings.exceptions import RecordingExistsError, RecordingWriteError
-    from ratings.recording.metadata import TrialMetadata
+    from ratings.recording.metadata import TrialMetadata, mca_config_extra
     from ratings.recording.run_recording import record_run
 
     params = parse_params(args.param, args.reference)
@@ -157,25 +165,25 @@ def _run(args: argparse.Namespace) -> int:
             "mca_params": json.dumps(params, sort_keys=True),
             "manoeuvre": args.manoeuvre,
             "simulator": definition.name,
-        },
+        } | mca_config_extra(timed.mca),
     )
     record_run(out, metadata, vehicle, motion, simulated, states, check.in_limits, run.events,
                diagnostics, progress=True)
-    omi = np.concatenate((vehicle.f - simulated.f, vehicle.omega - simulated.omega), axis=1)
     print(f"recorded {out}: {vehicle.n} samples ({vehicle.duration:.1f} s) of {args.manoeuvre} "
           f"with MCA {args.mca} on {definition.name}")
-    for line in summary_lines(omi, run.events, check, timed.step_ms):
+    scores = score_run(definition, vehicle, motion)
+    for line in summary_lines(scores, run.events, check, timed.step_ms):
         print(line)
     return 0
 
 
-def summary_lines(omi, events, check, step_ms: Sequence[float]) -> list[str]:
+def summary_lines(scores, events, check, step_ms: Sequence[float]) -> list[str]:
     """Return the printed summary of one run (module docstring).
 
     Parameters
     ----------
-    omi : array_like, shape (N, 6)
-        ``y_V - y_S`` per sample: f_x, f_y, f_z [m/s²], ω_x, ω_y, ω_z [rad/s].
+    scores : RunScores
+        Of the run (:func:`mca_runtime.cue_scores.score_run`).
     events : iterable of McaEvent
     check : WorkspaceCheck
         Of the command (:func:`mca_runtime.simulator.workspace.check_workspace`).
@@ -184,12 +192,10 @@ def summary_lines(omi, events, check, step_ms: Sequence[float]) -> list[str]:
     """
     import numpy as np
 
+    from mca_runtime.cue_scores import score_lines
     from mca_runtime.motion import DOF_NAMES
 
-    rms = np.sqrt(np.mean(np.square(omi), axis=0))
-    lines = ["OMI rms (vehicle - simulator at the CRP, unscaled reference):"]
-    lines.append("  " + "  ".join(f"{name} {value:.3f} {unit}" for (name, unit), value
-                                  in zip(_CHANNELS, rms, strict=True)))
+    lines = score_lines(scores.as_dict())
     counts = Counter(e.kind for e in events)
     listed = ", ".join(f"{kind} {n}" for kind, n in sorted(counts.items())) or "none"
     lines.append(f"events: {listed}")

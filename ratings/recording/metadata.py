@@ -10,6 +10,7 @@ study" (a plain ``cuelab mca run``) as the empty string.
 from __future__ import annotations
 
 import hashlib
+import json
 import re
 from collections.abc import Mapping
 from dataclasses import dataclass, field, fields
@@ -20,10 +21,21 @@ from pathlib import Path
 from ratings.exceptions import MetadataError, RecordingNotFoundError
 from ratings.recording.topics import WALL_TIME_PATTERN
 
-__all__ = ["TRIAL_RECORD", "Attachment", "TrialMetadata", "software_version", "wall_clock_now"]
+__all__ = [
+    "MCA_CONFIG",
+    "TRIAL_RECORD",
+    "Attachment",
+    "TrialMetadata",
+    "mca_config_extra",
+    "software_version",
+    "wall_clock_now",
+]
 
 TRIAL_RECORD = "trial"
 """Name of the MCAP metadata record holding :class:`TrialMetadata`."""
+
+MCA_CONFIG = "mca_config"
+"""Extra key of the MCA's resolved configuration (a JSON object as text)."""
 
 _SHA256 = re.compile(r"^([0-9a-f]{64})?$")
 _INTEGER_FIELDS = ("session", "trial_index", "repetition")
@@ -40,6 +52,12 @@ def software_version() -> str:
 def wall_clock_now() -> str:
     """Return the wall-clock time now as ISO 8601 in UTC (``2025-03-01T09:15:02.5+00:00``)."""
     return datetime.now(UTC).isoformat()
+
+
+def mca_config_extra(mca: object) -> dict[str, str]:
+    """Return the :data:`MCA_CONFIG` extra of an MCA: its ``resolved_config()`` as JSON."""
+    config = mca.resolved_config()  # type: ignore[attr-defined]
+    return {MCA_CONFIG: json.dumps(config, sort_keys=True)}
 
 
 @dataclass(frozen=True)
@@ -118,6 +136,27 @@ class TrialMetadata:
         if problems:
             raise MetadataError("trial metadata: " + "; ".join(problems))
         object.__setattr__(self, "extra", extra)
+
+    @property
+    def mca_config(self) -> dict | None:
+        """The MCA's resolved configuration (:data:`MCA_CONFIG`), or ``None`` if not stored.
+
+        Raises
+        ------
+        MetadataError
+            The stored text is not a JSON object.
+        """
+        text = self.extra.get(MCA_CONFIG)
+        if not text:
+            return None
+        try:
+            config = json.loads(text)
+        except json.JSONDecodeError as error:
+            raise MetadataError(f"trial metadata: {MCA_CONFIG}: not JSON ({error})") from None
+        if not isinstance(config, dict):
+            raise MetadataError(f"trial metadata: {MCA_CONFIG}: expected a JSON object, got "
+                                f"{type(config).__name__}")
+        return config
 
     def to_record(self) -> dict[str, str]:
         """Return the string map written as the MCAP metadata record ``trial``."""

@@ -59,7 +59,7 @@ from ratings.recording.messages import (
     cues_columns,
     vehicle_columns,
 )
-from ratings.recording.metadata import TrialMetadata
+from ratings.recording.metadata import MCA_CONFIG, TrialMetadata, mca_config_extra
 from ratings.recording.reader import read_recording
 from ratings.recording.recorder import fsync_directory
 from ratings.recording.run_recording import record_run
@@ -100,6 +100,8 @@ class PreparedMotion:
         Its sha256 (stored in every trial recording that plays it).
     vehicle : VehicleMotion
         The manoeuvre it was prepared for.
+    mca_config : str
+        The resolved MCA configuration stored with the motion (JSON; "" if the file has none).
     """
 
     condition: str
@@ -113,6 +115,7 @@ class PreparedMotion:
     source: Path
     sha256: str
     vehicle: VehicleMotion
+    mca_config: str = ""
 
     @cached_property
     def telemetry(self) -> dict[str, EncodedSamples]:
@@ -227,7 +230,8 @@ def _compute(path: Path, study_id: str, condition: Condition, vehicle: VehicleMo
                    zip(run.diagnostics, mca.step_ms, strict=True)]
     metadata = TrialMetadata(study=study_id, condition=condition.name,
                              simulator_sha256=definition.sha256,
-                             extra=_identity(study_id, condition, manoeuvre, definition))
+                             extra=_identity(study_id, condition, manoeuvre, definition)
+                             | mca_config_extra(mca.mca))
     temporary = path.with_name(f".{path.name}.tmp-{os.getpid()}")
     record_run(temporary, metadata, vehicle, motion, cues(definition, motion), states,
                check.in_limits, run.events, diagnostics)
@@ -285,6 +289,7 @@ def _load(path: Path, condition: Condition, manoeuvre: str, vehicle: VehicleMoti
         events=[McaEvent(float(t), str(k), dict(d)) for t, k, d in
                 zip(events["t [s]"], events["kind"], events["detail"], strict=True)],
         source=path, sha256=file_sha256(path), vehicle=vehicle,
+        mca_config=recording.metadata.extra.get(MCA_CONFIG, "") if recording.metadata else "",
     )
 
 

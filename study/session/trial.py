@@ -54,7 +54,7 @@ from mca_runtime.simulator.actuators import actuator_sample
 from mca_runtime.simulator.kinematics import cues_sample
 from mca_runtime.simulator.workspace import check_sample
 from ratings.recording.messages import event_message
-from ratings.recording.metadata import Attachment, TrialMetadata
+from ratings.recording.metadata import MCA_CONFIG, Attachment, TrialMetadata, mca_config_extra
 from ratings.recording.recorder import Recorder
 from ratings.recording.topics import EVENTS
 from study.session._drive import Drive, DriveAbortError
@@ -205,6 +205,8 @@ def _metadata(ctx: TrialContext) -> TrialMetadata:
                                      if ctx.prepared.source.is_relative_to(ctx.study.directory)
                                      else ctx.prepared.source),
                   "motion_sha256": ctx.prepared.sha256}
+    extra |= mca_config_extra(ctx.mca) if ctx.mca is not None else \
+        {MCA_CONFIG: ctx.prepared.mca_config} if ctx.prepared and ctx.prepared.mca_config else {}
     return TrialMetadata(
         study=ctx.study.protocol.study_id, participant=trial.participant, session=1,
         trial_index=trial.index, condition=trial.condition, blinded_code=trial.code,
