@@ -99,6 +99,7 @@ def run_sweep(
     scheduler: str | None = None,
     workers: int = 2,
     progress: Callable[[int], object] | None = None,
+    timeout_s: float | None = None,
 ) -> SweepResult:
     """Run (or resume) a sweep and write its tables and plot into ``out`` (module docstring).
 
@@ -113,6 +114,9 @@ def run_sweep(
         Worker processes of the LocalCluster (one thread each).
     progress : callable, optional
         ``progress(total)`` returns a bar with ``update(n)`` and ``close()`` (e.g. tqdm).
+    timeout_s : float, optional
+        Give up (``TimeoutError``) when the runs have not all finished after this long [s];
+        the results that arrived are cached.
     """
     from dask.distributed import Client, LocalCluster, as_completed
 
@@ -132,14 +136,15 @@ def run_sweep(
     cached, failed = len(rows), 0
     if todo:
         cluster = None if scheduler else LocalCluster(
-            n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None)
+            n_workers=workers, threads_per_worker=1, processes=True, host="127.0.0.1",
+            dashboard_address="127.0.0.1:0")
         bar = progress(len(todo)) if progress else None
         try:
             with Client(scheduler or cluster) as client:
                 futures = {client.submit(evaluate, spec.mca, params, drive, spec.simulator,
                                          key=f"cuelab-sweep-{key}", pure=False):
                            (point, drive, key) for point, drive, key, params in todo}
-                for future in as_completed(futures):
+                for future in as_completed(futures, timeout=timeout_s):
                     point, drive, key = futures[future]
                     try:
                         row = future.result()

@@ -24,7 +24,9 @@ def register(commands: CommandRegistry) -> None:
         help="check a trial recording: integrity, rates, gaps, schema validity, lost data",
         description=(
             "Read a trial recording (MCAP) as the analysis does, validate every message with "
-            "its JSON Schema, and report topics, message counts, duration, rates, gaps, "
+            "its JSON Schema, and report the trial metadata and the resolved configuration of "
+            "the MCA that made the motion (preset, every weight, horizons, solver and settings, "
+            "sha256 of each parameter file), topics, message counts, duration, rates, gaps, "
             "invalid messages, and what was recovered or lost from an unfinished or damaged "
             "file. Exit status: 0 clean, 1 damaged but recovered, 2 unreadable."
         ),
@@ -54,6 +56,7 @@ def report(recording: Any) -> dict[str, Any]:
             "missing_samples": stats.missing,
         }
     metadata = recording.metadata.to_record() if recording.metadata else None
+    mca_config = recording.metadata.mca_config if recording.metadata else None
     loss = recording.loss
     return {
         "file": str(recording.path),
@@ -63,6 +66,7 @@ def report(recording: Any) -> dict[str, Any]:
         "duration_s": recording.duration,
         "chunks": recording.chunks,
         "metadata": metadata,
+        "mca_config": mca_config,
         "attachments": [
             {"name": a.name, "media_type": a.media_type, "bytes": len(a.data), "sha256": a.sha256}
             for a in recording.attachments
@@ -98,6 +102,12 @@ def _text(data: dict[str, Any]) -> str:
             f"(code {m['blinded_code'] or '-'}), repetition {m['repetition'] or '-'}"
             + (", SYNTHETIC" if m["synthetic"] == "true" else "")
         )
+    if data["mca_config"]:
+        lines.append("MCA configuration: " + json.dumps(data["mca_config"], indent=2,
+                                                       sort_keys=True).replace("\n", "\n  "))
+    elif data["metadata"]:
+        lines.append("MCA configuration: not recorded (a recording made before issue 17, or "
+                     "an external motion)")
     for attachment in data["attachments"]:
         lines.append(
             f"attachment: {attachment['name']} ({attachment['bytes']} bytes, "

@@ -2,11 +2,14 @@
 
 Blinding: when a trial is part of a study, the condition runs under a blinded code and the
 replay shows that code only — the condition name, and metadata extras that could name the
-MCA (``mca``, ``mca_params``, ...), are left out of prefixes, titles and the trial document.
+MCA (``mca``, ``mca_params``, ``mca_config``, ...), are left out of prefixes, titles and the
+trial document. Outside a study the document shows the MCA's resolved configuration
+(``mca_config``: preset, weights, horizons, solver, parameter-file sha256) as a JSON block.
 """
 
 from __future__ import annotations
 
+import json
 import math
 import re
 from collections.abc import Mapping, Sequence
@@ -15,7 +18,7 @@ from typing import Any
 
 import pandas as pd
 
-from ratings.recording.metadata import TrialMetadata
+from ratings.recording.metadata import MCA_CONFIG, TrialMetadata
 
 __all__ = [
     "EVENT_LEVELS",
@@ -150,8 +153,13 @@ def trial_document(
             _row("software", metadata.software_version),
         ]
         for key, value in sorted(metadata.extra.items()):
-            if not study or key in SHOWN_IN_STUDY:
+            if key != MCA_CONFIG and (not study or key in SHOWN_IN_STUDY):
                 lines.append(_row(key, value))
+        config = metadata.mca_config
+        if config is not None:
+            lines += ["", "## MCA configuration", ""]
+            lines += (["hidden: it would unblind the condition"] if study else
+                      ["```json", json.dumps(config, indent=2, sort_keys=True), "```"])
     lines += ["", "## Ratings", "", f"post-hoc rating (PR): {_number(posthoc)}", ""]
     if len(sections):
         lines += ["| section | rating (SPR) |", "|---|---|"]

@@ -1,14 +1,17 @@
 import contextlib
+import hashlib
 import io
+import json
 import re
 
 import numpy as np
 import pytest
 
+import protocols
 from cuelab.cli import main
 from mca_runtime.filter.supervision import MODES
 from mca_runtime.manoeuvres.catalogue import load_manoeuvre
-from mca_runtime.mca import MCA_FACTORIES
+from mca_runtime.mca import MCA_FACTORIES, make_mca
 from mca_runtime.motion import SimMotion
 from mca_runtime.simulator.actuators import actuator_states
 from mca_runtime.simulator.definition import load_simulator
@@ -82,13 +85,37 @@ def test_summary_reports_the_omi_of_the_recording(recorded):
                           rec.array("/vehicle/motion", "omega") - rec.array("/sim/cues", "omega")),
                          axis=1)
     rms = np.sqrt(np.mean(omi**2, axis=0))
-    shown = [float(x) for x in re.findall(r"[fω]_[xyz] ([0-9.]+)", printed)]
-    np.testing.assert_allclose(shown, rms, atol=5e-4)
+    row = re.search(r"OMI rms \(rest\)(.*)", printed).group(1)
+    shown = [float(x) for x in re.findall(r"([0-9.]+) \([0-9.]+\)", row)]
+    np.testing.assert_allclose(shown, rms, atol=5e-5)
+    rest = [float(x) for x in re.findall(r"[0-9.]+ \(([0-9.]+)\)", row)]
+    gravity = load_simulator("dim").gravity
+    at_rest = np.concatenate((rec.array("/vehicle/motion", "f") - [0.0, 0.0, gravity],
+                              rec.array("/vehicle/motion", "omega")), axis=1)
+    np.testing.assert_allclose(rest, np.sqrt(np.mean(at_rest**2, axis=0)), atol=5e-5)
+    assert "perceived OMI rms (rest)" in printed and "false cues [% of time]" in printed
+    assert "eq. 5.5 terms" in printed
     events = len(rec["/trial/events"])
     assert ("events: none" in printed) == (events == 0)
     assert "in limits: all 2996 samples" in printed
     assert re.search(r"DoF: position [0-9.]+ \(\w+\), velocity", printed)
     assert re.search(r"actuator: stroke [0-9.]+ \([\w.\[\]]+\)", printed)
+
+
+def test_recording_carries_the_resolved_mca_configuration(recorded):
+    """Provenance round trip: what the file says is what the same MCA resolves to now."""
+    out, rec, _ = recorded
+    stored = rec.metadata.mca_config
+    made = make_mca("filt", load_simulator("dim"), {"preset": "ch3.7.2"})
+    assert stored == json.loads(json.dumps(made.resolved_config()))
+    assert stored["preset"] == "ch3.7.2" and stored["config"]["scaling"]["k_y"] == 0.6
+    defaults = protocols.data_path("mca", "filter-defaults.toml").read_bytes()
+    assert stored["files"] == {"filter-defaults.toml": hashlib.sha256(defaults).hexdigest()}
+    checked = io.StringIO()
+    with contextlib.redirect_stdout(checked):
+        main(["recording", "check", str(out)])
+    assert "MCA configuration:" in checked.getvalue()
+    assert '"preset": "ch3.7.2"' in checked.getvalue()
 
 
 def test_refuses_to_overwrite(tmp_path, capsys):
