@@ -7,7 +7,11 @@
   reference: the condition with the smallest OMI overall — the mean over channels of its rms
   relative to the channel's mean over conditions — as ch. 7.4 takes MCA_OFF ("the rms-values
   are smallest for MCA_OFF"); ``reference=`` chooses another (ch. 6.5 relates MCA_OPT to the
-  benchmark MCA_BM).
+  benchmark MCA_BM). Beside each rms: ``rms_rest``, the rms of a simulator at rest on the
+  same drives (``y_S = [0, 0, g, 0, 0, 0]``), ``perceived_rms`` and ``perceived_rms_rest``
+  (through the vestibular models of eq. 5.10), and the time shares ``false_share`` and
+  ``missing_share`` of false and missing cues (:mod:`mca_runtime.cue_scores`), pooled the same
+  way.
 * ``omi_pmi_corr.csv`` (Table 7.5): per block, condition, section group (the protocol's
   ``section_groups``, Table 7.6; every rated section its own group when the protocol has
   none) and channel, Pearson's r between the condition's mean |OMI| at 5 Hz (over the
@@ -36,7 +40,12 @@ __all__ = ["OMI_PMI_COLUMNS", "OMI_RMS_COLUMNS", "default_reference", "omi_pmi_c
            "omi_rms", "rms_by_condition"]
 
 OMI_RMS_COLUMNS = ("block", "condition", "code", "channel", "unit", "rms", "reference",
-                   "tau_percent", "trials", "samples")
+                   "tau_percent", "trials", "samples", "rms_rest", "perceived_rms",
+                   "perceived_rms_rest", "false_share", "missing_share")
+_POOLED = {"rms_rest": ("physical_rest", True), "perceived_rms": ("perceived", True),
+           "perceived_rms_rest": ("perceived_rest", True), "false_share": ("false", False),
+           "missing_share": ("missing", False)}
+"""Column → (summed cue term of ``omi_stats``, whether the column is the root of the mean)."""
 OMI_PMI_COLUMNS = ("block", "condition", "code", "scope", "group", "sections", "channel",
                    "unit", "r", "p", "n", "max_abs_omi", "note")
 
@@ -91,6 +100,8 @@ def omi_rms(data: StudyData, reference: Mapping[str, str] | str | None = None) -
         ref = wanted or default_reference(table)
         tau = relative_deviation(table, ref) if len(conditions) > 1 else table.iloc[:0]
         counts = stats.groupby("condition").agg(trials=("trial", "nunique"), samples=("n", "sum"))
+        pooled = stats.groupby("condition")[[f"{term}_{c}" for term, _ in _POOLED.values()
+                                             for c in CUE_CHANNELS]].sum()
         for condition in conditions:
             for channel in CUE_CHANNELS:
                 rows.append({
@@ -101,8 +112,16 @@ def omi_rms(data: StudyData, reference: Mapping[str, str] | str | None = None) -
                                     if condition in tau.index else np.nan),
                     "trials": int(stats[stats["condition"] == condition]
                                   .groupby(["participant", "trial"]).ngroups),
-                    "samples": int(counts.loc[condition, "samples"])})
+                    "samples": int(counts.loc[condition, "samples"]),
+                    **{column: _pooled(pooled, counts, condition, term, channel, root)
+                       for column, (term, root) in _POOLED.items()}})
     return pd.DataFrame(rows, columns=list(OMI_RMS_COLUMNS))
+
+
+def _pooled(sums: pd.DataFrame, counts: pd.DataFrame, condition: str, term: str, channel: str,
+            root: bool) -> float:
+    mean = float(sums.loc[condition, f"{term}_{channel}"]) / int(counts.loc[condition, "samples"])
+    return float(np.sqrt(mean)) if root else mean
 
 
 def _groups(data: StudyData, block: str) -> dict[str, tuple[int, ...]]:

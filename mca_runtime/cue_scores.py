@@ -45,10 +45,13 @@ from mca_runtime.vestibular.models import (
 )
 
 __all__ = [
+    "FLAGS",
     "NEGLECTED_THRESHOLD",
+    "SQUARED",
     "CueScores",
     "RunScores",
     "cue_flags",
+    "cue_terms",
     "neglected_terms",
     "perceived_cues",
     "rest_cues",
@@ -149,8 +152,39 @@ class CueScores:
         }
 
 
-def _rms(x: np.ndarray) -> np.ndarray:
-    return np.sqrt(np.mean(x**2, axis=0))
+SQUARED = ("physical", "physical_rest", "perceived", "perceived_rest")
+"""Per-sample terms that are squared errors (their mean is the square of the rms)."""
+FLAGS = ("false", "missing", "missing_rest")
+"""Per-sample terms that are 0/1 flags (their mean is a time share)."""
+
+
+def cue_terms(
+    y_vehicle: np.ndarray,
+    y_simulator: np.ndarray,
+    dt: float,
+    gravity: float,
+    thresholds: PerceptionThresholds | None = None,
+) -> dict[str, np.ndarray]:
+    """Per-sample terms of the scores, (N, 6) each: :data:`SQUARED` errors and :data:`FLAGS`.
+
+    Summed over samples (and over trials, sections) they pool exactly: rms = √(Σ/n), share =
+    Σ/n. Parameters as :func:`score_cues`.
+    """
+    tau = (thresholds or PerceptionThresholds()).as_vector()
+    rest = rest_cues(y_vehicle.shape[0], gravity)
+    seen_v, seen_s, seen_rest = (perceived_cues(y, dt) for y in (y_vehicle, y_simulator, rest))
+    relative_v, relative_s = seen_v - seen_rest, seen_s - seen_rest
+    false, missing = cue_flags(relative_v, relative_s, tau)
+    _, missing_rest = cue_flags(relative_v, np.zeros_like(relative_v), tau)
+    return {
+        "physical": (y_vehicle - y_simulator) ** 2,
+        "physical_rest": (y_vehicle - rest) ** 2,
+        "perceived": (seen_v - seen_s) ** 2,
+        "perceived_rest": (seen_v - seen_rest) ** 2,
+        "false": false.astype(float),
+        "missing": missing.astype(float),
+        "missing_rest": missing_rest.astype(float),
+    }
 
 
 def score_cues(
@@ -173,20 +207,16 @@ def score_cues(
     thresholds : PerceptionThresholds, optional
         Default: 0.17 m/s², 3 °/s.
     """
-    tau = (thresholds or PerceptionThresholds()).as_vector()
-    rest = rest_cues(y_vehicle.shape[0], gravity)
-    seen_v, seen_s, seen_rest = (perceived_cues(y, dt) for y in (y_vehicle, y_simulator, rest))
-    relative_v, relative_s = seen_v - seen_rest, seen_s - seen_rest
-    false, missing = cue_flags(relative_v, relative_s, tau)
-    _, missing_rest = cue_flags(relative_v, np.zeros_like(relative_v), tau)
+    terms = cue_terms(y_vehicle, y_simulator, dt, gravity, thresholds)
+    means = {name: value.mean(axis=0) for name, value in terms.items()}
     return CueScores(
-        physical=_rms(y_vehicle - y_simulator),
-        physical_rest=_rms(y_vehicle - rest),
-        perceived=_rms(seen_v - seen_s),
-        perceived_rest=_rms(seen_v - seen_rest),
-        false_share=false.mean(axis=0),
-        missing_share=missing.mean(axis=0),
-        missing_share_rest=missing_rest.mean(axis=0),
+        physical=np.sqrt(means["physical"]),
+        physical_rest=np.sqrt(means["physical_rest"]),
+        perceived=np.sqrt(means["perceived"]),
+        perceived_rest=np.sqrt(means["perceived_rest"]),
+        false_share=means["false"],
+        missing_share=means["missing"],
+        missing_share_rest=means["missing_rest"],
     )
 
 

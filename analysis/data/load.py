@@ -48,7 +48,7 @@ import pandas as pd
 from analysis.data.reading import ReadJob, read_all
 from analysis.data.study_ratings import current_ratings, rating_row, ratings_frame
 from analysis.data.trial_cache import CACHE_DIR
-from analysis.data.trial_data import TrialData
+from analysis.data.trial_data import CUE_TERMS, TrialData
 from analysis.exceptions import (
     IncompleteStudyError,
     MixedParticipantsError,
@@ -95,7 +95,10 @@ class StudyData:
         trial, sample, t, section, f_x … omega_z [m/s², rad/s].
     omi_stats : DataFrame
         100 Hz OMI per trial and section: participant, synthetic, block, condition,
-        repetition, trial, section, n, sumsq_<channel>, maxabs_<channel>.
+        repetition, trial, section, n, sumsq_<channel>, maxabs_<channel>, and the sums of
+        the cue terms (``TrialData.stats_cues``) as ``<term>_<channel>`` for the terms
+        physical_rest, perceived, perceived_rest (squared errors), false, missing,
+        missing_rest (counts).
     pr : DataFrame
         participant, synthetic, block, condition, code, repetition, trial, pr, source
         (study.db or recording), entered_by, wall_time, rating_id, corrections, recorded.
@@ -251,6 +254,9 @@ def _trial_frames(trial, data: TrialData, labels: dict, cr_wanted: bool) -> dict
                            **{f"sumsq_{c}": data.stats_sumsq[:, j]
                               for j, c in enumerate(CUE_CHANNELS)},
                            **{f"maxabs_{c}": data.stats_maxabs[:, j]
+                              for j, c in enumerate(CUE_CHANNELS)},
+                           **{f"{term}_{c}": data.stats_cues[:, k, j]
+                              for k, term in enumerate(CUE_TERMS) if term != "physical"
                               for j, c in enumerate(CUE_CHANNELS)}}
     return frames
 

@@ -37,6 +37,8 @@ import pandas as pd
 
 from analysis.data.resample import block_factor, block_majority, block_mean
 from analysis.omi import omi
+from mca_runtime.cue_scores import FLAGS, SQUARED, cue_terms
+from mca_runtime.manoeuvres.generator import GRAVITY
 from mca_runtime.motion import SAMPLE_TIME
 from ratings.scale import RATING_SAMPLE_TIME
 
@@ -53,7 +55,9 @@ ANALYSIS_TOPICS = (
 """The topics the analysis reads (the others are never decoded)."""
 BLOCK = block_factor(SAMPLE_TIME, RATING_SAMPLE_TIME)
 """100 Hz samples per 5 Hz sample (20)."""
-DERIVATION_VERSION = 1
+DERIVATION_VERSION = 2
+CUE_TERMS = SQUARED + FLAGS
+"""The cue terms summed in :attr:`TrialData.stats_cues`, in that order."""
 """Version of what :func:`read_trial` derives; a cached result of another version is redone."""
 
 
@@ -89,6 +93,12 @@ class TrialData:
         Sum of OMI² per section and channel.
     stats_maxabs : numpy.ndarray, shape (S, 6)
         Maximum |OMI| per section and channel.
+    stats_cues : numpy.ndarray, shape (S, 7, 6)
+        Per section and channel, the sums of the per-sample cue terms of
+        :func:`mca_runtime.cue_scores.cue_terms` in the order of :data:`CUE_TERMS` (squared
+        errors of the OMI, the OMI at rest, the perceived OMI and the perceived OMI at rest;
+        counts of false cues, missing cues and missing cues at rest), over the samples with
+        a valid OMI; the perceived signals run over the whole trial.
     info : dict
         JSON-serialisable rest: ``metadata`` (the trial record), ``posthoc`` (recorded PR or
         None), ``sections`` (recorded SPR per section id, as str keys), ``events`` (count per
@@ -110,10 +120,11 @@ class TrialData:
     stats_n: np.ndarray
     stats_sumsq: np.ndarray
     stats_maxabs: np.ndarray
+    stats_cues: np.ndarray
     info: dict[str, Any] = field(default_factory=dict)
 
     ARRAYS = ("t", "section", "cr", "cr_valid", "omi", "stats_section", "stats_n",
-              "stats_sumsq", "stats_maxabs")
+              "stats_sumsq", "stats_maxabs", "stats_cues")
 
 
 def _ticks(t: np.ndarray) -> np.ndarray:
@@ -145,17 +156,19 @@ def _carried_sections(ticks: np.ndarray, section: np.ndarray, length: int) -> np
     return carried
 
 
-def _section_stats(omi_grid: np.ndarray, sections: np.ndarray):
+def _section_stats(omi_grid: np.ndarray, terms_grid: np.ndarray, sections: np.ndarray):
     valid = np.all(np.isfinite(omi_grid), axis=1)
-    values, ids = omi_grid[valid], sections[valid]
+    values, terms, ids = omi_grid[valid], terms_grid[valid], sections[valid]
     order = np.argsort(ids, kind="stable")
-    values, ids = values[order], ids[order]
+    values, terms, ids = values[order], terms[order], ids[order]
     unique, starts, counts = np.unique(ids, return_index=True, return_counts=True)
     if not unique.size:
-        return unique, counts, np.zeros((0, 6)), np.zeros((0, 6))
+        return (unique, counts, np.zeros((0, 6)), np.zeros((0, 6)),
+                np.zeros((0, len(CUE_TERMS), 6)))
     sumsq = np.add.reduceat(values**2, starts, axis=0)
     maxabs = np.maximum.reduceat(np.abs(values), starts, axis=0)
-    return unique, counts, sumsq, maxabs
+    cue_sums = np.add.reduceat(terms, starts, axis=0).reshape(-1, len(CUE_TERMS), 6)
+    return unique, counts, sumsq, maxabs, cue_sums
 
 
 def derive(recording: Any) -> dict[str, Any]:
@@ -181,12 +194,15 @@ def derive(recording: Any) -> dict[str, Any]:
     common, at_v, at_c = np.intersect1d(tick_v, tick_c, assume_unique=False,
                                         return_indices=True)
     omi_grid = _on_grid(common, omi(y_v[at_v], y_s[at_c]), length)
+    # the rest cue [0, 0, g]: g of the vehicle model, in which a car at rest has f_z = g
+    terms = cue_terms(y_v[at_v], y_s[at_c], SAMPLE_TIME, GRAVITY)
+    terms_grid = _on_grid(common, np.hstack([terms[name] for name in CUE_TERMS]), length)
     sections = _carried_sections(
         tick_v, recording.array("/vehicle/motion", "section").astype(np.int64), length)
     values = (knob["value"].to_numpy(dtype=float) if len(knob) else np.zeros(0))
     cr, share = _valid_block_mean(_on_grid(tick_k, values, length))
     omi5, _ = _valid_block_mean(omi_grid)
-    stats = _section_stats(omi_grid, sections)
+    stats = _section_stats(omi_grid, terms_grid, sections)
     events = recording["/trial/events"]
     aborts = events[events["kind"] == "abort"] if len(events) else events
     metadata = recording.metadata
@@ -201,6 +217,7 @@ def derive(recording: Any) -> dict[str, Any]:
         "stats_n": stats[1],
         "stats_sumsq": stats[2],
         "stats_maxabs": stats[3],
+        "stats_cues": stats[4],
         "info": {
             "metadata": {} if metadata is None else metadata.to_record(),
             "posthoc": recording.effective_posthoc_rating(),

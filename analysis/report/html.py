@@ -140,8 +140,19 @@ def _consistency_table(analysis: StudyAnalysis, block: str) -> pd.DataFrame:
                            aggfunc="first", sort=False).reset_index()
 
 
+_OMI_ROWS = (("rms_rest", "{} at rest", 1.0), ("perceived_rms", "perceived {}", 1.0),
+             ("perceived_rms_rest", "perceived {} at rest", 1.0),
+             ("false_share", "false cues {} [%]", 100.0),
+             ("missing_share", "missing cues {} [%]", 100.0))
+"""Rows beside the rms (omi_rms.csv column, label, factor): the six-channel scores."""
+
+
 def _omi_table(rms: pd.DataFrame, block: str) -> pd.DataFrame:
-    """Table 6.2 / 7.1 layout: rows conditions and τ, columns channels."""
+    """Table 6.2 / 7.1 layout: rows conditions and τ, columns channels, then the scores.
+
+    Per condition: the OMI of a simulator at rest, the perceived OMI (and at rest), false
+    and missing cues [%].
+    """
     own = rms[rms["block"] == block]
     if own.empty:
         return own
@@ -149,7 +160,13 @@ def _omi_table(rms: pd.DataFrame, block: str) -> pd.DataFrame:
     tau = own.pivot_table(index="condition", columns="channel", values="tau_percent",
                           sort=False).dropna(how="all")
     tau.index = [f"τ_OMI {c} [%] (ref. {own['reference'].iloc[0]})" for c in tau.index]
-    return pd.concat([wide, tau])[list(CUE_CHANNELS)].reset_index(names="")
+    scores = []
+    for column, label, factor in _OMI_ROWS:
+        part = own.pivot_table(index="condition", columns="channel", values=column,
+                               sort=False) * factor
+        part.index = [label.format(c) for c in part.index]
+        scores.append(part)
+    return pd.concat([wide, tau, *scores])[list(CUE_CHANNELS)].reset_index(names="")
 
 
 def _omi_pmi_table(corr: pd.DataFrame, block: str) -> pd.DataFrame:

@@ -16,7 +16,8 @@ DRIVE = "double-lane-change"
 
 
 def test_pareto_front_of_a_hand_made_set():
-    points = pd.DataFrame({"omi_score": [1.0, 0.5, 0.6, 0.5], "false_share_max": [0.0, 0.1, 0.2, 0.1],
+    points = pd.DataFrame({"omi_score": [1.0, 0.5, 0.6, 0.5],
+                           "false_share_max": [0.0, 0.1, 0.2, 0.1],
                            "workspace_use": [0.5, 0.5, 0.4, 0.6]})
     # 0 best in false cues; 1 best in OMI; 2 best in workspace; 3 dominated by 1
     assert pareto_front(points).tolist() == [True, True, True, False]
