@@ -130,7 +130,10 @@ def run_sweep(
             key = run_key(spec.mca, params, drive, definition.sha256, code)
             path = cache / f"{key}.json"
             if path.is_file():
-                rows.append({"point": point, "key": key, **json.loads(path.read_text())})
+                stored = json.loads(path.read_text())
+                for described in ("mca", "params"):  # what the file holds, for a reader
+                    stored.pop(described, None)
+                rows.append({"point": point, "key": key, **stored})
             else:
                 todo.append((point, drive, key, params))
     cached, failed = len(rows), 0
@@ -153,7 +156,8 @@ def run_sweep(
                         rows.append({"point": point, "key": key, "drive": drive,
                                      "error": f"{type(error).__name__}: {error}"})
                     else:
-                        _write_json(cache / f"{key}.json", row)
+                        _write_json(cache / f"{key}.json",
+                                    {**row, "mca": spec.mca, "params": spec.points[point]})
                         rows.append({"point": point, "key": key, **row})
                     if bar is not None:
                         bar.update(1)
