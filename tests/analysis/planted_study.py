@@ -34,7 +34,7 @@ from pathlib import Path
 import numpy as np
 from scipy import signal
 
-from ratings.inputs.knob import KnobSample
+from ratings.inputs.knob.sampler import KnobSample
 from ratings.inputs.leader_ratings import PosthocRating, SectionRating
 from ratings.recording.messages import (
     actuators_message,
@@ -90,12 +90,12 @@ mca = "off"
 
 [[conditions]]
 name = "FILT-closed"
-code = "F2"
+code = "P"
 mca = "filt"
 
 [[conditions]]
 name = "HYB-closed"
-code = "H2"
+code = "W"
 mca = "hyb"
 
 [[phases]]
