@@ -9,7 +9,9 @@ from analysis.exceptions import StudyDataError
 from analysis.planted import planted_checks, planted_pmi
 from analysis.reliability import assess_reliability, parse_override
 from analysis.study_analysis import AnalysisOptions, analyze_study
-from mca_runtime.motion import CUE_CHANNELS
+from mca_runtime.cue_scores import score_cues
+from mca_runtime.manoeuvres.generator import GRAVITY
+from mca_runtime.motion import CUE_CHANNELS, SAMPLE_TIME
 from study.protocol.exclusion import ExclusionRules, Override
 from tests.analysis.planted_study import (
     CUE_GAINS,
@@ -200,6 +202,21 @@ def test_omi_rms_and_tau_are_analytic(planted_data, planted_analysis):
     tau = [rms.loc[("MCA_BM", c), "tau_percent"] for c in CUE_CHANNELS]
     gains = np.array(CUE_GAINS["MCA_BM"]), np.array(CUE_GAINS["MCA_OFF"])
     np.testing.assert_allclose(tau, ((1 - gains[0]) / (1 - gains[1]) - 1) * 100, rtol=1e-9)
+
+
+def test_omi_table_holds_the_six_channel_scores_of_the_drive(planted_analysis):
+    """Rest, perceived OMI, false and missing cues: mca_runtime.cue_scores on the same drive."""
+    y_v = vehicle_motion(SECONDS)
+    rms = planted_analysis.omi_rms.set_index(["condition", "channel"])
+    for condition in OPEN:
+        expected = score_cues(y_v, simulator_cues(y_v, condition), SAMPLE_TIME, GRAVITY)
+        for column, values in (("rms_rest", expected.physical_rest),
+                               ("perceived_rms", expected.perceived),
+                               ("perceived_rms_rest", expected.perceived_rest),
+                               ("false_share", expected.false_share),
+                               ("missing_share", expected.missing_share)):
+            np.testing.assert_allclose([rms.loc[(condition, c), column] for c in CUE_CHANNELS],
+                                       values, rtol=1e-9, atol=1e-12, err_msg=column)
 
 
 def test_omi_pmi_correlation_finds_the_dominant_channels(planted_analysis):
