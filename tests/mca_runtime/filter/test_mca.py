@@ -42,14 +42,16 @@ def _rest(n):
 # --- configuration -----------------------------------------------------------------------
 
 
-def test_default_scaling_is_table_8_3_open_loop_filt():
+def test_default_scaling_is_table_8_3_open_loop_filt_with_the_heave_off():
     s = load_filter_config().scaling
-    assert (s.k_x, s.k_y, s.k_z, s.k_phi, s.k_theta, s.k_psi) == (0.2, 0.3, 0.3, 0.3, 0.3, 0.3)
+    assert (s.k_x, s.k_y, s.k_z, s.k_phi, s.k_theta, s.k_psi) == (0.2, 0.3, 0.0, 0.3, 0.3, 0.3)
+    s = load_filter_config({"preset": "table-8.3-open-loop"}).scaling
+    assert s.k_z == 0.3  # Table 8.3 as printed
 
 
 def test_presets_and_scaling_shortcut():
     s = load_filter_config({"preset": "ch3.7.2"}).scaling
-    assert (s.k_x, s.k_y, s.k_z) == (0.3, 0.6, 0.3)
+    assert (s.k_x, s.k_y, s.k_z) == (0.3, 0.6, 0.0)
     s = load_filter_config({"preset": "table-8.3-closed-loop", "scaling": "0.3", "k_y": "0.5"})
     assert (s.scaling.k_x, s.scaling.k_y, s.scaling.k_psi) == (0.3, 0.5, 0.3)
     tilt = load_filter_config({"tilt.rate_max_deg_s": "2"}).tilt
@@ -128,12 +130,19 @@ def test_divider_parts_sum_to_the_scaled_input_and_are_the_cascaded_filters(dim)
 # --- washout (eq. 3.11-3.15) -------------------------------------------------------------
 
 
+def test_the_heave_is_off_by_default(dim):
+    f, omega = _rest(600)
+    f[100:, 2] += 1.5
+    run = run_streaming(make_filter_mca(dim, {}), _vehicle(f, omega))
+    assert not run.motion.pos[:, 5].any() and not run.motion.acc[:, 5].any()
+
+
 @pytest.mark.parametrize("axis", [0, 1, 2])
 def test_acceleration_step_returns_translations_to_neutral(dim, axis):
     n = 18000
     f, omega = _rest(n)
     f[100:, axis] += 1.5
-    run = run_streaming(make_filter_mca(dim, {}), _vehicle(f, omega))
+    run = run_streaming(make_filter_mca(dim, {"k_z": "0.3"}), _vehicle(f, omega))  # heave on
     assert run.events == []
     pos, vel = run.motion.pos, run.motion.vel
     translations = [0, 1, 3, 4, 5]
