@@ -23,8 +23,9 @@ import pandas as pd
 from numpy.typing import ArrayLike
 
 from analysis.exceptions import AnalysisInputError
+from mca_runtime.cue_scores import perceived_cues as scored_perception
 from mca_runtime.motion import CUE_CHANNELS
-from mca_runtime.vestibular.dynamics import Start, perceive
+from mca_runtime.vestibular.dynamics import Start
 from mca_runtime.vestibular.models import (
     MPC_OTOLITH,
     MPC_SEMICIRCULAR,
@@ -136,11 +137,11 @@ def perceived_cues(
     """Cues as perceived through the vestibular models (default eq. 5.10), shape (N, 6).
 
     Specific force goes through ``otolith``, angular velocity through ``semicircular``
-    (see :func:`mca_runtime.vestibular.dynamics.perceive`; ``dt`` is the sample time [s]).
+    (:func:`mca_runtime.cue_scores.perceived_cues` on checked input; ``dt`` is the sample
+    time [s]; the scores of :mod:`mca_runtime.cue_scores` start ``"steady"``).
     """
-    cues = _cues(y, "y")
-    return np.hstack([perceive(otolith, cues[:, :3], dt, start=start),
-                      perceive(semicircular, cues[:, 3:], dt, start=start)])
+    return scored_perception(_cues(y, "y"), dt, semicircular=semicircular, otolith=otolith,
+                             start=start)
 
 
 def perceived_omi(
