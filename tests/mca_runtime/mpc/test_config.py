@@ -45,10 +45,10 @@ def test_tilt_rate_and_angular_acceleration_bounds_hold_in_the_commands():
     vehicle = pulse_drive(160)
     free = run_streaming(make_mca("mpc", DEFINITION, {**SMALL, "weights": "d3-tuned"}),
                          vehicle).motion
-    bounds = {"tilt_rate_max_deg_s": "0.5", "angular_acceleration_max_deg_s2": "4"}
+    bounds = {"tilt_rate_max_deg_s": "0.05", "angular_acceleration_max_deg_s2": "4"}
     bounded = run_streaming(make_mca("mpc", DEFINITION, {**SMALL, "weights": "d3-tuned",
                                                          **bounds}), vehicle).motion
-    rate, acceleration = math.radians(0.5), math.radians(4.0)
+    rate, acceleration = math.radians(0.05), math.radians(4.0)
     assert np.max(np.abs(free.vel[:, 6:8])) > 2 * rate  # the bound is active
     assert np.max(np.abs(bounded.vel[:, 6:8])) <= rate * (1 + 1e-9)
     assert np.max(np.abs(free.acc[:, [2, 6, 7, 8]])) > 2 * acceleration

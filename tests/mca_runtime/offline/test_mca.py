@@ -10,6 +10,7 @@ from mca_runtime.offline.mca import (
     parse_offline_params,
     solve_offline,
 )
+from mca_runtime.offline.ocp import load_offline_weights
 from mca_runtime.simulator.definition import load_simulator
 from mca_runtime.simulator.kinematics import cues
 from mca_runtime.simulator.workspace import check_workspace
@@ -79,7 +80,7 @@ def test_after_the_end_the_final_pose_is_held_at_rest():
     config = OfflineMcaConfig(cache=False)
     solution = solve_offline(DIM, reference, DRIVE.t[:80], config, progress=False)
     assert not np.any(solution.motion.vel[-1])
-    mca = OfflineMca(solution)
+    mca = OfflineMca(solution, config, load_offline_weights(config.preset))
     late = mca.step(DRIVE.sample(100))
     np.testing.assert_array_equal(late.command.pos, solution.motion.pos[-1])
     assert not np.any(late.command.vel) and not np.any(late.command.acc)
