@@ -31,7 +31,9 @@ def register(commands: CommandRegistry) -> None:
             "their ros2msg layout: size, header, finite numbers, bounds, missing-value "
             "flags), verify the file's structure (chunk CRCs, message indexes, the summary "
             "section's CRC, chunk/attachment/metadata indexes and statistics against the "
-            "data), and report topics, message counts, duration, rates, gaps, invalid "
+            "data), and report the trial metadata and the resolved configuration of the MCA "
+            "that made the motion (preset, every weight, horizons, solver and settings, sha256 "
+            "of each parameter file), topics, message counts, duration, rates, gaps, invalid "
             "messages, and what was recovered or lost from an unfinished or damaged file. "
             "Exit status: 0 clean, 1 damaged but recovered, 2 unreadable."
         ),
@@ -61,6 +63,7 @@ def report(recording: Any) -> dict[str, Any]:
             "missing_samples": stats.missing,
         }
     metadata = recording.metadata.to_record() if recording.metadata else None
+    mca_config = recording.metadata.mca_config if recording.metadata else None
     loss = recording.loss
     return {
         "file": str(recording.path),
@@ -71,6 +74,7 @@ def report(recording: Any) -> dict[str, Any]:
         "chunks": recording.chunks,
         "format_version": recording.format_version,
         "metadata": metadata,
+        "mca_config": mca_config,
         "attachments": [
             {"name": a.name, "media_type": a.media_type, "bytes": len(a.data), "sha256": a.sha256}
             for a in recording.attachments
@@ -107,6 +111,12 @@ def _text(data: dict[str, Any]) -> str:
             f"(code {m['blinded_code'] or '-'}), repetition {m['repetition'] or '-'}"
             + (", SYNTHETIC" if m["synthetic"] == "true" else "")
         )
+    if data["mca_config"]:
+        lines.append("MCA configuration: " + json.dumps(data["mca_config"], indent=2,
+                                                       sort_keys=True).replace("\n", "\n  "))
+    elif data["metadata"]:
+        lines.append("MCA configuration: not recorded (a recording made before issue 17, or "
+                     "an external motion)")
     for attachment in data["attachments"]:
         lines.append(
             f"attachment: {attachment['name']} ({attachment['bytes']} bytes, "
