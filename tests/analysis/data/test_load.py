@@ -145,6 +145,7 @@ def test_missing_trial_and_drop_out_are_stated_not_errors(planted_data):
     assert people.loc[participant, "analysed"] and people.loc[participant, "trials_completed"] == 12
 
 
+@pytest.mark.slow
 def test_cached_load_equals_the_fresh_one(planted, planted_data):
     assert len(list((planted.directory / ".cache" / "analysis").glob("*.npz"))) == 77
     fresh = load_study(planted.directory, cache=False, processes=1)
@@ -162,6 +163,7 @@ def test_a_changed_recording_is_found_although_cached(planted_data, study_copy):
         load_study(folder)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(("content", "what"), [
     (b"", "the file is empty"), (b"not mcap", "the file does not start with the MCAP")])
 def test_an_empty_or_foreign_recording_is_named(planted_data, study_copy, content, what):
