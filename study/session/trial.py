@@ -143,6 +143,7 @@ def _realtime(ctx: TrialContext) -> TrialOutcome:
         ctx = replace(_started(ctx), drive_priority=priority)
         with _recorder(ctx) as recorder:
             drive = Drive(ctx, recorder)
+            _rate_in_advance(ctx, drive)
             end = _monitor(process, drive, arrived[first + 1:])
             outcome = _finish(ctx, drive, end.reason, end.detail, end.statistics)
     finally:
@@ -173,6 +174,19 @@ def _monitor(process: DriveProcess, drive: Drive, backlog: list[tuple]) -> Drive
         drive.interact(drive.t)  # the status line and the keys also while no state arrives
 
 
+def _rate_in_advance(ctx: TrialContext, drive: Drive) -> None:
+    """Open loop, synthetic participant: form the whole drive's rating from its known OMI.
+
+    The motion is precomputed, so the rating the synthetic knob turns is known before the
+    drive (:meth:`~study.synthetic.participant.SyntheticTrial.rate_in_advance`); in closed
+    loop the rater observes each state as it is driven instead.
+    """
+    if ctx.rater is not None and ctx.prepared is not None:
+        raw = ctx.rater.rate_in_advance(omi_channels(ctx.vehicle.f, ctx.vehicle.omega,
+                                                     ctx.prepared.cue_f, ctx.prepared.cue_omega))
+        drive.event(0.0, "synthetic_knob_planned", samples=int(raw.size))
+
+
 # -- fast synthetic sessions: lockstep in this process ------------------------------------------
 
 
@@ -191,10 +205,7 @@ def _fast(ctx: TrialContext) -> TrialOutcome:
 
 def _fast_drive(ctx: TrialContext, drive: Drive) -> TrialOutcome:
     bridge = ctx.bridge
-    if ctx.rater is not None and ctx.prepared is not None:
-        raw = ctx.rater.rate_in_advance(omi_channels(ctx.vehicle.f, ctx.vehicle.omega,
-                                                     ctx.prepared.cue_f, ctx.prepared.cue_omega))
-        drive.event(0.0, "synthetic_knob_planned", samples=int(raw.size))
+    _rate_in_advance(ctx, drive)
     end, detail, statistics = "finished", "", {}
     try:
         try:

@@ -431,5 +431,8 @@ def test_a_second_process_for_the_same_participants_session_is_refused_with_its_
         on_disk = {f"recordings/P01/{p.name}" for p in (directory / "recordings" / "P01").iterdir()}
         assert on_disk == set(files)  # every recording is referenced by exactly one trial
         for trial in trials:
-            metadata = read_recording(study.directory / trial.file).metadata
+            recording = read_recording(study.directory / trial.file)
+            metadata = recording.metadata
             assert (metadata.trial_index, metadata.blinded_code) == (trial.index, trial.code)
+            if "CR" in trial.ratings:  # the synthetic knob turns in real time too
+                assert recording["/rating/continuous"]["value"].notna().all()
