@@ -26,7 +26,7 @@ from mca_runtime.manoeuvres.catalogue import load_manoeuvre
 from mca_runtime.mca import make_mca, run_streaming
 from mca_runtime.simulator.definition import load_simulator
 from study.protocol.definition import load_protocol
-from study.session.motions import mca_params
+from study.protocol.mca_params import mca_params
 
 # The condition of a shipped study each kind is measured with (its protocol params).
 CONDITIONS = {"filt": ("thesis-ch8", "MCA_FILT-open"), "mpc": ("thesis-ch7", "MCA_MPC"),

@@ -8,6 +8,7 @@ every user error into one clear line on stderr with a non-zero exit status.
 from __future__ import annotations
 
 import argparse
+import errno
 import pkgutil
 import sys
 from collections.abc import Sequence
@@ -31,6 +32,15 @@ USER_ERRORS: tuple[type[Exception], ...] = (
 
 EXIT_USER_ERROR = 2
 EXIT_INTERRUPTED = 130
+
+ENVIRONMENT_ERRORS = {
+    errno.ENOSPC: "the disk is full: free some space, then run the command again",
+    errno.EDQUOT: "the disk quota is used up: free some space, then run the command again",
+    errno.EROFS: "the file system is mounted read-only",
+    errno.EACCES: "check the permissions of the file and its folder",
+    errno.EPERM: "check the permissions of the file and its folder",
+}
+"""File-system failures that are the machine's state, not a bug: reported in one line."""
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -78,6 +88,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         return int(args.func(args) or 0)
     except USER_ERRORS as error:
         print(f"cuelab: error: {error}", file=sys.stderr)
+        return EXIT_USER_ERROR
+    except OSError as error:
+        if error.errno not in ENVIRONMENT_ERRORS:
+            raise
+        where = f"{error.filename}: " if error.filename else ""
+        print(f"cuelab: error: {where}{error.strerror} ({ENVIRONMENT_ERRORS[error.errno]})",
+              file=sys.stderr)
         return EXIT_USER_ERROR
     except KeyboardInterrupt:
         print("cuelab: interrupted", file=sys.stderr)

@@ -35,6 +35,7 @@ __all__ = [
     "McaRun",
     "McaStep",
     "StreamingMca",
+    "check_params",
     "json_ready",
     "make_mca",
     "protocol_file_sha256",
@@ -197,3 +198,39 @@ def make_mca(
     module_name, function_name = MCA_FACTORIES[kind].split(":")
     factory = getattr(import_module(module_name), function_name)
     return factory(definition, dict(params or {}), manoeuvre)
+
+
+def check_params(kind: str, definition: SimulatorDefinition,
+                 params: Mapping[str, str]) -> None:
+    """Check an MCA's parameters as its factory does, without its costly part.
+
+    MCA_FILT is built (a filter design, milliseconds); of MCA_MPC/MCA_OPT the configuration is
+    read (the QP is built per drive), of MCA_OFF the parameters (not the solve over the drive),
+    of MCA_HYB the parameters (not the reference database).
+
+    Raises
+    ------
+    McaRuntimeError
+        The kind is unknown; McaConfigError: a parameter is unknown, malformed or out of
+        range (the message names it, the expected and the found value).
+    """
+    if kind not in MCA_FACTORIES:
+        known = ", ".join(sorted(MCA_FACTORIES)) or "none"
+        raise McaRuntimeError(f"unknown MCA kind {kind!r}; known kinds: {known}")
+    params = dict(params)
+    if kind == "filt":
+        from mca_runtime.filter.mca import make_filter_mca
+
+        make_filter_mca(definition, params)
+    elif kind in ("mpc", "opt"):
+        from mca_runtime.mpc.config import mpc_config
+
+        mpc_config(kind, params)
+    elif kind == "off":
+        from mca_runtime.offline.mca import parse_offline_params
+
+        parse_offline_params(params)
+    else:
+        from mca_runtime.hybrid.mca import parse_hybrid_params
+
+        parse_hybrid_params(params)

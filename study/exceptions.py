@@ -29,6 +29,10 @@ class StoreError(StudyError, RuntimeError):
     """study.db cannot be opened or written (permissions, corruption, busy)."""
 
 
+class StoreLostError(StoreError):
+    """study.db was deleted, replaced or damaged while it was open (the session stops)."""
+
+
 class MigrationError(StoreError):
     """A schema migration failed (it was rolled back) or the schema is newer than this cuelab."""
 

@@ -251,9 +251,10 @@ def _parse(name: str, text: str) -> object:
         raise McaConfigError(f"{where}: expected {expected}, got {text!r}") from None
 
 
-def _unknown(name: str, where: str) -> McaConfigError:
+def _unknown(name: str, where: str | None) -> McaConfigError:
     known = ", ".join(["preset", "scaling", *parameter_names()])
-    return McaConfigError(f"{where}: unknown MCA filt parameter {name!r}; known: {known}")
+    prefix = f"{where}: " if where else ""
+    return McaConfigError(f"{prefix}unknown MCA filt parameter {name!r}; known: {known}")
 
 
 def load_filter_config(
@@ -310,7 +311,7 @@ def load_filter_config(
         values.update(dict.fromkeys(_SCALING_KEYS, value))
     for name, text in params.items():
         if name not in _SPECS:
-            raise _unknown(name, "--param")
+            raise _unknown(name, None)
         values[name] = _check(name, _parse(name, str(text)), f"MCA filt parameter {name!r}")
     return _build(values)
 

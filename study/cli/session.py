@@ -14,7 +14,8 @@ if TYPE_CHECKING:
 __all__ = ["register"]
 
 EXIT_STOPPED = 1
-"""Exit status when the session stopped before its end (paused, simulator lost)."""
+"""Exit status when the session stopped before its end (paused, simulator lost, study.db lost,
+disk full)."""
 
 _RUN = """\
 Run participant ID's session in the study folder DIR: the training (driven again when you
@@ -51,7 +52,8 @@ before the first participant; otherwise the session computes them first and says
 that takes). See docs/first-real-study.md.
 
 Exit status: 0 when the session is complete or the participant dropped out, 1 when it
-stopped early (paused, simulator refused a drive), 2 on an error."""
+stopped early (paused, simulator refused a drive, study.db lost, too little free disk), 2 on
+an error."""
 
 _RESUME = """\
 Continue participant ID's session after any interruption (Ctrl-C, crash, kill -9, power cut,

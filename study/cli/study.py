@@ -1,4 +1,8 @@
-"""``cuelab study init | plan | status``: create a study folder, show plans and progress."""
+"""``cuelab study init | plan | status | prepare | repair``: the study folder's commands.
+
+Create a study folder, show plans and progress, compute what sessions need, rebuild a lost
+study.db.
+"""
 
 from __future__ import annotations
 
@@ -15,7 +19,7 @@ __all__ = ["format_balance", "format_order", "register"]
 
 
 def register(commands: CommandRegistry) -> None:
-    """Register ``study init``, ``study plan`` and ``study status``."""
+    """Register ``study init``, ``plan``, ``status``, ``prepare`` and ``repair``."""
     group = commands.group("study")
     init = group.add_parser(
         "init",
@@ -82,6 +86,26 @@ def register(commands: CommandRegistry) -> None:
     prepare.add_argument("--sim", default="dim", metavar="NAME_OR_FILE",
                          help="simulator definition (default: dim)")
     prepare.set_defaults(func=run_prepare)
+
+    repair = group.add_parser(
+        "repair",
+        help="rebuild study.db from the store journal beside the recordings",
+        description=(
+            "Rebuild DIR/study.db when it was deleted, replaced or damaged: every change of "
+            "the store is also written to DIR/recordings/store-journal.jsonl, starting from a "
+            "base copy (DIR/recordings/store-base.db); the base and the journal replayed in "
+            "order give the store back as it was at its last transaction. The result is "
+            "checked (SQLite integrity check, the frozen protocol's sha256, every stored "
+            "recording's sha256) before it is put in place; the old study.db and its -wal/-shm "
+            "files are moved aside (study.db.damaged-TIME), never deleted. An intact store is "
+            "left alone. Refused while a session runs in DIR. Then continue interrupted "
+            "sessions with 'cuelab session resume'."
+        ),
+    )
+    add_study_folder(repair)
+    repair.add_argument("--force", action="store_true",
+                        help="rebuild even when study.db is intact")
+    repair.set_defaults(func=run_repair)
 
 
 def format_order(study: Study, participant: str) -> str:
@@ -175,6 +199,37 @@ def run_status(args: argparse.Namespace) -> int:
                 print(f"      {line}")
         for name, path in study.missing_motion_files():
             print(f"missing: {path} (motion of external condition {name})")
+    return 0
+
+
+def run_repair(args: argparse.Namespace) -> int:
+    """Rebuild study.db from the store journal and say what was done."""
+    from study.exceptions import StudyFolderError
+    from study.session.lock import LOCKS, session_running
+    from study.store.folder import Study
+    from study.store.repair import repair_store
+
+    directory = args.dir
+    running = sorted(path.stem for path in (directory / LOCKS).glob("*.lock")
+                     if session_running(directory, path.stem))
+    if running:
+        raise StudyFolderError(f"{directory}: a session is running for {', '.join(running)}; "
+                               "stop it first (the store must not change while it is rebuilt)")
+    report = repair_store(directory, force=args.force)
+    if not report.repaired:
+        print(f"{directory}: {report.reason}")
+        return 0
+    print(f"{directory}: {report.reason}; rebuilt study.db from the base copy and "
+          f"{report.transactions} journalled transaction(s)")
+    for path in report.set_aside:
+        print(f"  set aside: {path}")
+    if report.journal_note:
+        print(f"  journal: not used past {report.journal_note} (never committed)")
+    for problem in report.problems:
+        print(f"  recording: {problem}")
+    with Study.open(directory) as study:
+        for p in study.progress():
+            print(f"  {p.participant}: {p.done}/{p.total} trials done, {p.status}")
     return 0
 
 

@@ -25,9 +25,7 @@ loaded before — a forked worker inherits its parent's. Its
 is encoded on first use, once per process, and written by fast open-loop trials wherever
 what crossed the link is bit for bit the precomputed motion (the recorder compares).
 
-Protocol ``params`` become MCA parameter strings: tables flatten to dotted names
-(``prepositioning.mode``), arrays to comma-separated values (``horizons = [150, 10, 30]`` →
-``"150,10,30"``), booleans to ``true``/``false``.
+A condition's ``params`` become MCA parameters by :func:`study.protocol.mca_params.mca_params`.
 """
 
 from __future__ import annotations
@@ -35,6 +33,7 @@ from __future__ import annotations
 import fcntl
 import json
 import os
+import shutil
 import time
 from collections.abc import Callable, Mapping
 from contextlib import contextmanager
@@ -67,9 +66,10 @@ from ratings.recording.samples import EncodedSamples
 from ratings.recording.topics import ACTUATORS, COMMAND, CUES, EVENTS, VEHICLE
 from study.exceptions import MotionPreparationError
 from study.protocol.definition import Condition
+from study.protocol.mca_params import mca_params
 from study.store.files import file_sha256
 
-__all__ = ["MOTION_DIR", "PreparedMotion", "cache_path", "mca_params", "prepare_motion"]
+__all__ = ["MOTION_DIR", "PreparedMotion", "cache_path", "prepare_motion"]
 
 MOTION_DIR = "motion"
 """Folder of the study that holds computed (cached) and external motions."""
@@ -135,29 +135,6 @@ class PreparedMotion:
                                          self.in_limits),
         }
         return {topic.name: EncodedSamples(topic, c) for topic, c in columns.items()}
-
-
-def _text(value: object) -> str:
-    if isinstance(value, bool):
-        return "true" if value else "false"
-    if isinstance(value, list | tuple):
-        return ",".join(_text(v) for v in value)
-    return str(value)
-
-
-def mca_params(params: Mapping[str, object]) -> dict[str, str]:
-    """Turn a protocol ``params`` table into MCA parameter strings (module docstring)."""
-    out: dict[str, str] = {}
-
-    def walk(prefix: str, value: object) -> None:
-        if isinstance(value, Mapping):
-            for key, item in value.items():
-                walk(f"{prefix}{key}.", item)
-        else:
-            out[prefix[:-1]] = _text(value)
-
-    walk("", params)
-    return out
 
 
 def cache_path(directory: Path, condition: Condition, manoeuvre: str) -> Path:
@@ -236,10 +213,18 @@ def _compute(path: Path, study_id: str, condition: Condition, vehicle: VehicleMo
                              extra=_identity(study_id, condition, manoeuvre, definition)
                              | mca_config_extra(mca.mca))
     temporary = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    record_run(temporary, metadata, vehicle, motion, cues(definition, motion), states,
-               check.in_limits, run.events, diagnostics)
-    os.replace(temporary, path)
-    fsync_directory(path.parent)
+    try:
+        record_run(temporary, metadata, vehicle, motion, cues(definition, motion), states,
+                   check.in_limits, run.events, diagnostics)
+        os.replace(temporary, path)
+        fsync_directory(path.parent)
+    except OSError as error:
+        temporary.unlink(missing_ok=True)
+        free = shutil.disk_usage(path.parent).free
+        raise MotionPreparationError(
+            f"{path}: the motion of code {condition.code} could not be written "
+            f"({error.strerror}; {free / 1e6:.1f} MB free on its disk); nothing was kept — "
+            "free some space, then run the command again") from error
 
 
 def _load(path: Path, condition: Condition, manoeuvre: str, vehicle: VehicleMotion,

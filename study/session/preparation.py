@@ -24,7 +24,8 @@ from mca_runtime.motion import VehicleMotion
 from mca_runtime.simulator.definition import SimulatorDefinition
 from study.exceptions import MotionPreparationError
 from study.protocol.definition import Protocol, TrainingPhase
-from study.session.motions import PreparedMotion, cache_path, mca_params, prepare_motion
+from study.protocol.mca_params import mca_params
+from study.session.motions import PreparedMotion, cache_path, prepare_motion
 
 __all__ = ["PreparationJob", "estimate_s", "preparation_jobs", "prepare_job", "prepare_study"]
 

@@ -38,6 +38,7 @@ study and condition (:mod:`study.session.preparation`, ``cuelab study prepare``)
 
 from __future__ import annotations
 
+import shutil
 import sys
 import time
 from collections.abc import Callable
@@ -61,13 +62,20 @@ from ratings.inputs.knob.shared import KnobReader
 from ratings.inputs.knob.synthetic import SyntheticKnobSource
 from ratings.inputs.knob.udp import UdpKnobSource
 from ratings.recording.reader import read_recording
+from ratings.recording.size import estimated_trial_bytes
 from ratings.recording.topics import CONTINUOUS
 from study.console.terminal import Console, ConsoleInput, TerminalInput
-from study.exceptions import SessionError, TrainingRepeatLimitError
+from study.exceptions import (
+    SessionError,
+    StoreError,
+    StoreLostError,
+    TrainingRepeatLimitError,
+)
+from study.protocol.mca_params import mca_params
 from study.session.context import TrialContext
 from study.session.emulator_process import EmulatorProcess
 from study.session.lock import SessionLock
-from study.session.motions import PreparedMotion, mca_params
+from study.session.motions import PreparedMotion
 from study.session.preparation import estimate_s, preparation_jobs, prepare_job
 from study.session.training import training_evidence
 from study.session.trial import TrialOutcome, run_trial
@@ -373,10 +381,13 @@ class Session:
         self._prepare()  # fails before the participant sits in
         attempts: list[TrialRecord] = []
         stopped = self._plan(point.pending_break_s, attempts)
-        status = study.participant(pid).status
+        if stopped == SessionEnd.STORE_LOST:  # the store is not read again
+            status, still_open = self.person.status, ""
+        else:
+            status, still_open = study.participant(pid).status, self._open_trials()
         self.console.say(f"participant {pid}: {stopped} ({status}); "
                          f"{len(attempts)} drive(s) in {time.monotonic() - start:.0f} s"
-                         f"{self._open_trials()}")
+                         f"{still_open}")
         return SessionResult(pid, status, stopped, tuple(attempts), time.monotonic() - start)
 
     def _prepare(self) -> None:
@@ -426,6 +437,9 @@ class Session:
             if trial is None:
                 return SessionEnd.COMPLETED
             mca = self._live_mca(trial)   # a bad MCA configuration fails before the start
+            unsafe = self._unsafe_to_drive(trial)
+            if unsafe is not None:
+                return unsafe
             if not self._ready(trial):
                 return SessionEnd.PAUSED
             outcome = self._drive(trial, mca)
@@ -437,6 +451,20 @@ class Session:
                                 error=outcome.detail)
                 return SessionEnd.SIMULATOR_LOST
             quality = outcome.quality.to_json() if outcome.quality is not None else {}
+            if outcome.recording_failed:
+                free = shutil.disk_usage(outcome.path.parent).free
+                self.console.say(f"SESSION STOPPED in trial {trial.code}: {outcome.detail} "
+                                 f"({free / 1e6:.0f} MB free). The drive was stopped and what "
+                                 "was recorded is kept; free some space, then cuelab session "
+                                 "resume (it asks how to continue with this trial)")
+                try:
+                    attempts.append(study.abort_trial(
+                        pid, outcome.reason, detail=outcome.detail, repeat=False,
+                        file=outcome.path, sha256=outcome.sha256).aborted)
+                except StoreError as error:
+                    self.console.say(f"  the store could not record the abort either: {error}; "
+                                     "on resume the trial counts as interrupted")
+                return SessionEnd.DISK_FULL
             if outcome.aborted:
                 aborted = study.abort_trial(pid, outcome.reason, detail=outcome.detail,
                                             repeat=False, file=outcome.path,
@@ -455,6 +483,34 @@ class Session:
                 self._judge_training_if_owed()
             if completed.break_after_s > 0 and study.next_trial(pid) is not None:
                 self._hold_break(completed.break_after_s)
+
+    def _unsafe_to_drive(self, trial: TrialRecord) -> SessionEnd | None:
+        """Check the store and the free disk space before a drive; say why not to start it.
+
+        The store must still be the study.db this session opened (:meth:`Study.check_store`),
+        and the recordings' disk must have twice the drive's largest recording free
+        (:func:`ratings.recording.size.estimated_trial_bytes`), so that a full disk stops the
+        session before a drive instead of failing the drive and using up its attempt.
+        """
+        try:
+            self.study.check_store()
+        except StoreLostError as error:
+            self.console.say(f"SESSION STOPPED: {error}")
+            return SessionEnd.STORE_LOST
+        needed = 2 * estimated_trial_bytes(self._manoeuvre(trial.manoeuvre).n,
+                                           continuous="CR" in trial.ratings,
+                                           diagnostics=trial.loop == "closed")
+        folder = self.study.directory / "recordings"
+        free = shutil.disk_usage(folder).free
+        if free >= needed:
+            return None
+        self.console.say(f"SESSION PAUSED before trial {trial.code}: the disk of {folder} has "
+                         f"{free / 1e6:.0f} MB free, and {needed / 1e6:.0f} MB (twice this "
+                         "drive's largest recording) are kept free; no attempt was used — free "
+                         "some space, then cuelab session resume")
+        self.study.log_event(self.participant, "disk_space_low", index=trial.index,
+                             free_bytes=free, needed_bytes=needed)
+        return SessionEnd.DISK_FULL
 
     def _ready(self, trial: TrialRecord) -> bool:
         """Wait for the leader's start of the drive (Enter, or the protocol's countdown)."""

@@ -51,6 +51,7 @@ from mca_runtime.realtime.runner import run as run_loop
 from mca_runtime.simulator.actuators import actuator_sample
 from mca_runtime.simulator.kinematics import cues_sample
 from mca_runtime.simulator.workspace import check_sample
+from ratings.exceptions import RecordingWriteError
 from ratings.recording.messages import event_message
 from ratings.recording.metadata import MCA_CONFIG, Attachment, TrialMetadata, mca_config_extra
 from ratings.recording.recorder import Recorder
@@ -93,6 +94,9 @@ class TrialOutcome:
         The link timed out or failed.
     quality : DriveQuality or None
         What the recording holds and lacks.
+    recording_failed : bool
+        The recording could not be written (a full disk, an I/O error): the drive was stopped
+        and what was written is kept in ``path``.
     trial : TrialRecord or None
         The attempt as it ran (``running`` in the store until the caller completes or
         aborts it).
@@ -106,6 +110,7 @@ class TrialOutcome:
     sha256: str = ""
     simulator_lost: bool = False
     quality: DriveQuality | None = None
+    recording_failed: bool = False
     trial: TrialRecord | None = None
 
 
@@ -121,7 +126,13 @@ def run_trial(ctx: TrialContext) -> TrialOutcome:
     RecordingExistsError
         The attempt's recording exists already (it is never overwritten).
     """
-    return _fast(ctx) if ctx.fast else _realtime(ctx)
+    try:
+        return _fast(ctx) if ctx.fast else _realtime(ctx)
+    except RecordingWriteError as error:  # the drive process was stopped on the way out
+        path = ctx.study.recording_path(ctx.trial).absolute()
+        return TrialOutcome(True, aborted=True, reason=AbortReason.TECHNICAL,
+                            detail=f"the recording could not be written: {error}", path=path,
+                            sha256=file_sha256(path), recording_failed=True)
 
 
 # -- real time: the loop in its own process -----------------------------------------------------
@@ -393,7 +404,7 @@ def _aborted(drive: Drive, reason: str, detail: str, path: Path, lost: bool,
         drive.rec.write(EVENTS, event_message(drive.t, "abort", {"reason": reason,
                                                                   "note": detail}))
     drive.ctx.console.say(f"[{drive.code}] aborted: {detail}")
-    return TrialOutcome(True, True, reason, detail, path, "", lost, quality, drive.ctx.trial)
+    return TrialOutcome(True, True, reason, detail, path, "", lost, quality, trial=drive.ctx.trial)
 
 
 def _hashed(outcome: TrialOutcome) -> TrialOutcome:

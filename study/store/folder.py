@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import sqlite3
 from collections.abc import Callable
 from pathlib import Path
@@ -30,6 +31,7 @@ from study.exceptions import (
     IllegalTransitionError,
     PlanError,
     RecordingFileError,
+    StoreLostError,
     TrainingRepeatLimitError,
 )
 from study.protocol.definition import Condition, Protocol, shipped_manoeuvre_exists
@@ -76,6 +78,11 @@ class Study:
         """The study seed all plans derive from."""
         self._conn = conn
         self._rows = Rows(conn, directory / DB_NAME, protocol.policy.max_attempts)
+        # Kept open, never closed before the connection: closing any descriptor of the file
+        # would drop the POSIX locks SQLite holds on it in this process.
+        self._db_fd = os.open(directory / DB_NAME, os.O_RDONLY)
+        self._identity = _file_identity(self._db_fd)
+        """(device, inode, header bytes) of the study.db this Study opened."""
 
     # -- lifecycle -------------------------------------------------------------------------
 
@@ -121,6 +128,9 @@ class Study:
     def close(self) -> None:
         """Close the database connection."""
         self._conn.close()
+        if self._db_fd >= 0:
+            os.close(self._db_fd)
+            self._db_fd = -1
 
     def __enter__(self) -> Study:
         return self
@@ -132,6 +142,42 @@ class Study:
     def db_path(self) -> Path:
         """Path of the study database."""
         return self.directory / DB_NAME
+
+    def check_store(self) -> None:
+        """Check that study.db on disk is still the file this Study opened, and sound.
+
+        A session calls it before every drive: a store deleted, replaced or damaged since it
+        was opened would otherwise take every later state change with it unseen.
+
+        Raises
+        ------
+        StoreLostError
+            If the file is gone, is another file (inode or header), or fails SQLite's quick
+            integrity check; the message says how to rebuild it from the store journal.
+        """
+        what = None
+        try:
+            on_disk = os.stat(self.db_path)
+        except OSError:
+            what = "has disappeared (deleted or moved)"
+        else:
+            if (on_disk.st_dev, on_disk.st_ino) != self._identity[:2]:
+                what = "was replaced by another file"
+            elif _file_identity(self._db_fd)[2] != self._identity[2]:
+                what = "was overwritten (its header changed)"
+        if what is None:
+            try:
+                result = self._conn.execute("PRAGMA quick_check").fetchall()
+            except sqlite3.Error as error:
+                result = [(str(error),)]
+            if [tuple(r) for r in result] != [("ok",)]:
+                what = f"is damaged ({'; '.join(str(r[0]) for r in result[:3])})"
+        if what is not None:
+            raise StoreLostError(
+                f"{self.db_path}: the study database {what} while it was open; nothing more is "
+                "written to it. Every recording and the store journal beside them are kept: "
+                f"rebuild the store with `cuelab study repair {self.directory}`, then continue "
+                "with `cuelab session resume`")
 
     def motion_file(self, condition: Condition) -> Path | None:
         """Return the path of an external condition's motion file (None for computed MCAs)."""
@@ -633,3 +679,9 @@ class Study:
                 cancelled=sum(r["status"] == TrialStatus.CANCELLED for r in slots),
             ))
         return out
+
+
+def _file_identity(fd: int) -> tuple[int, int, bytes]:
+    """(device, inode, SQLite header: magic string and page size) of an open database file."""
+    info = os.fstat(fd)
+    return info.st_dev, info.st_ino, os.pread(fd, 18, 0)

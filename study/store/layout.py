@@ -1,7 +1,8 @@
 """The files of a study folder: their names, creating a new folder, opening an existing one.
 
 ``DIR/protocol.toml`` (frozen copy; its sha256 in study.db), ``DIR/study.db`` and
-``DIR/recordings/<participant>/`` (DESIGN.md "Study folder"). :func:`create_folder` is
+``DIR/recordings/<participant>/`` (DESIGN.md "Study folder"), and beside the recordings the store
+journal and its base copy (:mod:`study.store.journal`). :func:`create_folder` is
 ``study init``: the folder is assembled under a temporary name and renamed into place, so a
 failed init leaves nothing behind. :func:`open_folder` checks an existing folder and opens its
 database. :class:`study.store.folder.Study` is the open folder built on them.
@@ -19,11 +20,14 @@ from collections.abc import Callable
 from importlib.metadata import version
 from pathlib import Path
 
+from mca_runtime.simulator.definition import load_simulator
 from ratings.recording.recorder import fsync_directory
-from study.exceptions import StudyFolderError
+from study.exceptions import ProtocolError, StudyFolderError
 from study.protocol.definition import Protocol, load_protocol, resolve_protocol
+from study.protocol.mca_params import params_problems
 from study.store.database import now, open_store, transaction
 from study.store.files import write_durably
+from study.store.journal import JOURNAL_NAME, StoreJournal, reconcile
 
 __all__ = ["DB_NAME", "PROTOCOL_NAME", "RECORDINGS", "create_folder", "open_folder"]
 
@@ -55,7 +59,8 @@ def create_folder(
     Raises
     ------
     ProtocolError
-        If the protocol is invalid.
+        If the protocol is invalid, or a condition's ``params`` fail its MCA's own checks
+        (against the shipped simulator; a session checks again against the one it drives).
     StudyFolderError
         If ``directory`` exists and is not an empty folder, or the seed is out of range.
     """
@@ -64,6 +69,9 @@ def create_folder(
                                "found existing content (refusing to overwrite a study)")
     source = resolve_protocol(protocol)
     checked = load_protocol(source, manoeuvre_exists=manoeuvre_exists)
+    problems = params_problems(checked, load_simulator())  # the shipped one; sessions check theirs
+    if problems:
+        raise ProtocolError(problems)
     if seed is None:
         seed = checked.seed.value if checked.seed.policy == "fixed" else secrets.randbits(63)
     if not 0 <= seed < 2**63:
@@ -80,6 +88,7 @@ def create_folder(
         write_durably(staging / PROTOCOL_NAME, raw)
         (staging / RECORDINGS).mkdir()
         conn = open_store(staging / DB_NAME)
+        conn.journal = StoreJournal(staging / DB_NAME, staging / RECORDINGS)
         try:
             with transaction(conn):
                 conn.execute(
@@ -99,6 +108,12 @@ def create_folder(
             directory.rmdir()
         staging.rename(directory)
         fsync_directory(directory.parent)
+    except OSError as error:
+        shutil.rmtree(staging, ignore_errors=True)
+        free = shutil.disk_usage(directory.parent).free
+        raise StudyFolderError(f"{directory}: the study folder could not be created "
+                               f"({error.strerror}; {free / 1e6:.1f} MB free on its disk); "
+                               "nothing was left behind") from error
     except BaseException:
         shutil.rmtree(staging, ignore_errors=True)
         raise
@@ -120,10 +135,15 @@ def open_folder(directory: Path) -> tuple[sqlite3.Connection, Protocol, int]:
     """
     for name in (PROTOCOL_NAME, DB_NAME):
         if not (directory / name).is_file():
+            hint = (f"; it can be rebuilt from the store journal: cuelab study repair "
+                    f"{directory}" if name == DB_NAME and
+                    (directory / RECORDINGS / JOURNAL_NAME).is_file() else "")
             raise StudyFolderError(f"{directory}: study folder: expected {name} (created by "
-                                   "`cuelab study init`), found none")
+                                   f"`cuelab study init`), found none{hint}")
     conn = open_store(directory / DB_NAME)
+    conn.journal = StoreJournal(directory / DB_NAME, directory / RECORDINGS)
     try:
+        reconcile(conn)
         row = conn.execute("SELECT protocol_sha256, seed FROM study").fetchone()
         if row is None:
             raise StudyFolderError(f"{directory / DB_NAME}: study: expected the study record"

@@ -9,6 +9,7 @@ newer than this code knows is refused, never touched.
 Version 1 is the data model; version 2 hardens it: the event journal and the ratings become
 append-only (corrections are new rows with ``replaces``), stored plans and the protocol hash
 immutable, and trial rows undeletable — enforced by triggers, so no code path can break it.
+Version 3 records how far the store journal (:mod:`study.store.journal`) has got.
 """
 
 from __future__ import annotations
@@ -138,6 +139,14 @@ MIGRATIONS: tuple[Migration, ...] = (
            BEGIN SELECT RAISE(ABORT, 'the study record is never changed'); END""",
         """CREATE TRIGGER trials_no_delete BEFORE DELETE ON trials
            BEGIN SELECT RAISE(ABORT, 'trial rows are never deleted'); END""",
+    )),
+    Migration(3, "position in the store journal beside the recordings", (
+        """CREATE TABLE journal_position (
+            singleton INTEGER PRIMARY KEY CHECK (singleton = 1),
+            journal_id TEXT NOT NULL,
+            seq INTEGER NOT NULL CHECK (seq >= 0)
+        )""",
+        "INSERT INTO journal_position (singleton, journal_id, seq) VALUES (1, '', 0)",
     )),
 )
 """Every schema version in order; append new ones, never edit applied ones."""

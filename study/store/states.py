@@ -102,6 +102,10 @@ class SessionEnd(StrEnum):
     """The leader aborted a trial and chose to pause; resume later."""
     SIMULATOR_LOST = "simulator_lost"
     """The simulator link failed; resume when it is back."""
+    STORE_LOST = "store_lost"
+    """study.db was deleted, replaced or damaged; repair it (``study repair``), then resume."""
+    DISK_FULL = "disk_full"
+    """Too little free space for the next drive's recording; free some, then resume."""
 
 
 _T, _A = TrialStatus, TrialAction

@@ -14,7 +14,9 @@ from pathlib import Path
 import pytest
 
 from study.store.folder import Study
+from study.store.repair import repair_store
 from tests import REPO
+from tests.study.store.test_database import dump
 from tests.study.study_helpers import BASE_PROTOCOL
 
 # A minimal session runner: resume, then start / record / rate / complete until the plan is done.
@@ -107,3 +109,11 @@ def test_sigkill_at_random_instants_then_resume_runs_each_trial_exactly_once(mak
         assert study.participant("P01").status == "completed"
     check = sqlite3.connect(folder / "study.db")
     assert check.execute("PRAGMA integrity_check").fetchone()[0] == "ok"
+    stored = dump(check)
+    check.close()
+    # the store journal, cut back where a kill fell between its line and the COMMIT, still
+    # rebuilds the store exactly
+    assert repair_store(folder, force=True).repaired
+    rebuilt = sqlite3.connect(folder / "study.db")
+    assert dump(rebuilt) == stored
+    rebuilt.close()

@@ -22,7 +22,8 @@ from ratings.recording.reader import read_recording
 from ratings.recording.run_recording import record_run
 from study.exceptions import MotionPreparationError
 from study.protocol.definition import Condition, load_protocol, resolve_protocol
-from study.session.motions import cache_path, mca_params, prepare_motion
+from study.protocol.mca_params import mca_params
+from study.session.motions import cache_path, prepare_motion
 from tests.study.session_helpers import short_manoeuvre
 
 SIM = load_simulator("dim")

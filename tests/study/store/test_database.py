@@ -97,14 +97,16 @@ def test_old_schema_is_migrated_with_backup_and_data_intact(tmp_path):
     with Study.open(folder) as study:
         conn = study._conn
         assert schema_version(conn) == len(MIGRATIONS)
-        assert dump(conn) == before
+        migrated = dump(conn)
+        assert migrated.pop("journal_position")[0][2] == 0  # version 3: the journal's position
+        assert migrated == before
         # the migrated store works through the API
         assert study.participant("P01").experience == "4-6"
         assert study.next_trial("P01").index == 2
         # version 2's guarantees now hold
-        with pytest.raises(sqlite3.IntegrityError, match="append-only"):
+        with pytest.raises(sqlite3.IntegrityError, match="append-only"), transaction(conn):
             conn.execute("UPDATE events SET kind = 'x'")
-        with pytest.raises(sqlite3.IntegrityError, match="never changed"):
+        with pytest.raises(sqlite3.IntegrityError, match="never changed"), transaction(conn):
             conn.execute("UPDATE sessions SET plan_json = '{}'")
     (backup,) = folder.glob("study.db.v1.*.bak")
     old = sqlite3.connect(backup)
@@ -119,7 +121,8 @@ def test_failed_migration_is_rolled_back_and_reported(tmp_path):
         "CREATE TABLE half (x INTEGER)",
         "INSERT INTO no_such_table VALUES (1)",
     )))
-    with pytest.raises(MigrationError, match=r"migration 3 \(broken\) failed and was rolled back"):
+    failed = rf"migration {len(MIGRATIONS) + 1} \(broken\) failed and was rolled back"
+    with pytest.raises(MigrationError, match=failed):
         migrate(conn, path, broken)
     assert schema_version(conn) == len(MIGRATIONS)
     assert conn.execute("SELECT name FROM sqlite_master WHERE name = 'half'").fetchone() is None

@@ -13,6 +13,7 @@ from study.exceptions import (
     UnknownParticipantError,
 )
 from study.protocol.plan import build_plan
+from study.store.database import transaction
 from study.store.folder import Study
 from tests.study.study_helpers import BASE_PROTOCOL, run_trial, write_recording
 
@@ -38,7 +39,8 @@ def test_enrolment_stores_the_plan_and_demographics(make_study):
         ["planned"] * 10
     with pytest.raises(DuplicateParticipantError, match="'P01': expected a new id"):
         study.enrol_participant("P01")
-    with pytest.raises(sqlite3.IntegrityError, match="never changed"):
+    with pytest.raises(sqlite3.IntegrityError, match="never changed"), \
+            transaction(study._conn):
         study._conn.execute("UPDATE sessions SET plan_json = '[]'")
 
 
@@ -327,7 +329,7 @@ def test_ratings_are_checked_and_corrections_keep_the_original(make_study):
         study.record_posthoc("P01", float("nan"), entered_by="participant")
     with pytest.raises(RatingError, match="entered_by: expected who entered it"):
         study.record_posthoc("P01", 3, entered_by=" ")
-    with pytest.raises(sqlite3.IntegrityError, match="append-only"):
+    with pytest.raises(sqlite3.IntegrityError, match="append-only"), transaction(study._conn):
         study._conn.execute("UPDATE ratings SET value = 0")
 
 
