@@ -97,7 +97,7 @@ def test_rows(matrix: pd.DataFrame, measure: str, labels: dict, codes: dict[str,
              "posthoc": comparison.posthoc_reason}]
     for pair in comparison.posthoc:
         row = pair.to_row(measure)
-        pair_codes = " vs ".join(codes.get(c, c) for c in pair.result.conditions)
+        pair_codes = " vs ".join(codes.get(c, c) for c in pair.conditions)
         rows.append({**named, "kind": "post-hoc", **row, "codes": pair_codes})
     return rows
 

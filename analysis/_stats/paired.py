@@ -30,6 +30,9 @@ Conventions (they differ between packages; these are fixed and tested):
 * **Effect sizes**: Cohen's d_z = mean(d) / s_d with the sample SD (N − 1) of the
   differences, so d_z = t/√n; matched-pairs rank-biserial r = (W⁺ − W⁻)/(W⁺ + W⁻)
   (Kerby 2014), zeros dropped. Both are positive when a > b.
+* **No difference**: when every difference a − b is zero (perfectly consistent repetitions)
+  the result is the Wilcoxon test's "no difference": W⁺ = 0, z = 0, p = 1 and r = 0, as
+  MATLAB's ``signrank`` returns p = 1 for it — a clear result, not an error.
 """
 
 from __future__ import annotations
@@ -185,12 +188,22 @@ def _t_result(table: Table, d: np.ndarray, reason: str, normality_p: float | Non
     )
 
 
+def _no_difference(table: Table, d: np.ndarray, reason: str) -> HypothesisTestResult:
+    """Return the Wilcoxon result when every difference is zero: z = 0, p = 1, r = 0."""
+    return HypothesisTestResult(
+        test=TEST_WILCOXON, statistic_name="z", statistic=0.0, df=None, p=1.0,
+        p_method="no difference (all differences zero; p = 1 as MATLAB signrank)",
+        effect_size_name="matched-pairs rank-biserial r", effect_size=0.0, n=d.size,
+        conditions=table.columns, reason=reason, p_exact=1.0, p_normal=1.0, signed_rank=0.0,
+        n_nonzero=0, excluded=table.excluded,
+    )
+
+
 def _wilcoxon_result(table: Table, d: np.ndarray, reason: str, normality_p: float | None):
     w_plus, w_minus, n_nonzero = _signed_ranks(d)
     if n_nonzero == 0:
-        raise StatisticsInputError(
-            f"wilcoxon_signed_rank: all {d.size} differences a − b are zero; nothing to test"
-        )
+        return _no_difference(table, d, f"{reason}; all {d.size} differences a − b are zero: "
+                                        "no difference")
     nonzero = d[d != 0.0]
     approx = stats.wilcoxon(
         nonzero, alternative="greater", method="asymptotic", correction=False
@@ -282,19 +295,21 @@ def paired_test(
         ``test``, ``statistic``, ``df``, ``p``, ``normality_p``, ``effect_size`` (+ name),
         ``n`` and ``reason``.
 
+    All differences zero gives the Wilcoxon "no difference" result (z = 0, p = 1, r = 0;
+    module docstring).
+
     Raises
     ------
     StatisticsInputError
-        Fewer than 4 pairs, unpaired lengths, missing values (with ``nan_policy="raise"``),
-        or all differences zero.
+        Fewer than 4 pairs, unpaired lengths or missing values (with ``nan_policy="raise"``).
     """
     table = as_pair(a, b, what="paired_test", min_rows=_LILLIEFORS_MIN_N, nan_policy=nan_policy)
     d = _differences(table)
     excluded = f" ({len(table.excluded)} incomplete pairs excluded)" if table.excluded else ""
     if not np.any(d):
-        raise StatisticsInputError(
-            f"paired_test: all {d.size} differences a − b are zero; nothing to test"
-        )
+        return _no_difference(table, d, f"all {d.size} differences a − b are zero: normality "
+                                        f"and t undefined → Wilcoxon signed-rank test, no "
+                                        f"difference (p = 1){excluded}")
     if np.ptp(d) == 0.0:
         reason = (f"all {d.size} differences equal ({d[0]:g}): normality undefined, "
                   f"t undefined → Wilcoxon signed-rank test{excluded}")

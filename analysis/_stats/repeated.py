@@ -15,7 +15,19 @@ tests after a significant omnibus test.
   χ² / (n (k − 1)).
 * Post-hoc: every pair of conditions with :func:`paired_test` (Lilliefors selects t or
   Wilcoxon per pair), p adjusted with Holm's step-down method (statsmodels
-  ``multipletests``).
+  ``multipletests``) over the family of all k(k − 1)/2 pairs. A pair that cannot be tested
+  (e.g. fewer than 4 subjects) is reported as not tested, with the reason, beside the
+  omnibus result, and counts in the family as p = 1 (it never rejects and the family keeps
+  its size, so the correction of the others is not weakened).
+
+Degenerate but clear data give a defined result, not an error:
+
+* no subject × condition variance (every subject has the same profile up to an offset,
+  e.g. ``x_i + [0, 1, 2]``): Mauchly's W and the F ratio are undefined (0/0, the residual
+  variance is zero) → Friedman test, which ranks within subjects (there: χ² = n(k − 1),
+  W = 1 when all profiles agree);
+* every subject rates all conditions equally: "no difference", χ² = 0, p = 1, W = 0, as
+  the Wilcoxon test's all-zero case (:mod:`analysis._stats.paired`).
 """
 
 from __future__ import annotations
@@ -32,6 +44,7 @@ from analysis._stats.inputs import Table, as_table
 from analysis._stats.paired import paired_test
 from analysis._stats.results import (
     TEST_FRIEDMAN,
+    TEST_NOT_RUN,
     TEST_RM_ANOVA,
     ConditionComparison,
     HypothesisTestResult,
@@ -68,6 +81,13 @@ def _sphericity(table: Table) -> SphericityResult | None:
         return mauchly_from_residuals(values - values.mean(axis=0), values.shape[0] - 1)
     except SphericityUndefinedError:
         return None
+
+
+def _without_interaction(table: Table) -> bool:
+    """Tell whether every subject has the same profile up to an offset (no residual)."""
+    values = table.values
+    return bool(contrast_eigenvalues(values - values.mean(axis=0), values.shape[0] - 1).max()
+                <= 0.0)
 
 
 def _rm_anova(table: Table, sphericity: SphericityResult | None, reason: str):
@@ -110,9 +130,12 @@ def _friedman(table: Table, reason: str) -> HypothesisTestResult:
             f"with paired_test"
         )
     if np.all(np.ptp(values, axis=1) == 0.0):
-        raise StatisticsInputError(
-            "friedman: every subject rates all conditions equally; the ranks carry no "
-            "information"
+        return HypothesisTestResult(
+            test=TEST_FRIEDMAN, statistic_name="chi2", statistic=0.0, df=float(k - 1), p=1.0,
+            p_method="no difference (every subject rates all conditions equally)",
+            effect_size_name="Kendall's W", effect_size=0.0, n=n, conditions=table.columns,
+            reason=f"{reason}; every subject rates all {k} conditions equally: no difference",
+            excluded=table.excluded,
         )
     res = stats.friedmanchisquare(*values.T)
     chi2 = float(res.statistic)
@@ -160,8 +183,12 @@ def friedman(data: ArrayLike | pd.DataFrame, *, nan_policy: str = "raise") -> Hy
 
 def _omnibus(table: Table, alpha: float) -> HypothesisTestResult:
     n, k = table.values.shape
-    sphericity = _sphericity(table)
     excluded = f" ({len(table.excluded)} incomplete subjects excluded)" if table.excluded else ""
+    if k >= 3 and _without_interaction(table):
+        return _friedman(table, f"no subject × condition variance (every subject has the same "
+                                f"profile up to an offset): Mauchly's W and F undefined → "
+                                f"Friedman test{excluded}")
+    sphericity = _sphericity(table)
     if sphericity is None:
         reason = (f"Mauchly's test undefined ({n} subjects for {k} conditions, n − 1 < k − 1): "
                   f"sphericity cannot be checked → Friedman test, which does not assume "
@@ -197,7 +224,8 @@ def repeated_measures_test(
     * Mauchly p > alpha → repeated-measures ANOVA (F, partial η²);
     * Mauchly p ≤ alpha → Friedman test (χ², Kendall's W);
     * k = 2 → rm-ANOVA, sphericity holds trivially (W = 1);
-    * n − 1 < k − 1 → Mauchly undefined → Friedman, which does not assume sphericity.
+    * n − 1 < k − 1 → Mauchly undefined → Friedman, which does not assume sphericity;
+    * k ≥ 3 without subject × condition variance → Friedman (module docstring).
 
     Both outcomes carry Mauchly's W and p, ε_GG, ε_HF and the Greenhouse-Geisser-corrected
     rm-ANOVA p (``p_gg``), so the report can show the parametric alternative too.
@@ -218,15 +246,21 @@ def _pairs(table: Table, alpha: float) -> tuple[PairwiseComparison, ...]:
     from statsmodels.stats.multitest import multipletests
 
     frame = _frame(table)
-    results = [
-        dataclasses.replace(paired_test(frame[a], frame[b], alpha=alpha),
-                            excluded=table.excluded)
-        for a, b in combinations(table.columns, 2)
-    ]
-    reject, p_holm, _, _ = multipletests([r.p for r in results], alpha=alpha, method="holm")
+    tested: list[tuple[tuple[str, str], HypothesisTestResult | None, str]] = []
+    for a, b in combinations(table.columns, 2):
+        try:
+            result = dataclasses.replace(paired_test(frame[a], frame[b], alpha=alpha),
+                                         excluded=table.excluded)
+            tested.append(((a, b), result, ""))
+        except StatisticsInputError as error:
+            tested.append(((a, b), None, f"{TEST_NOT_RUN}: {error}"))
+    # the family is every pair; a pair not tested counts as p = 1 (module docstring)
+    raw = [1.0 if result is None else result.p for _, result, _ in tested]
+    reject, p_holm, _, _ = multipletests(raw, alpha=alpha, method="holm")
     return tuple(
-        PairwiseComparison(result=r, p_holm=float(p), reject=bool(rej))
-        for r, p, rej in zip(results, p_holm, reject, strict=True)
+        PairwiseComparison(result=result, p_holm=float(p) if result else float("nan"),
+                           reject=bool(rej) and result is not None, conditions=pair, note=note)
+        for (pair, result, note), p, rej in zip(tested, p_holm, reject, strict=True)
     )
 
 
@@ -291,8 +325,13 @@ def compare_conditions(
             posthoc_reason=f"omnibus {format_p(omnibus.p)} ≥ {alpha:g}: no post-hoc tests",
         )
     pairs = _pairs(table, alpha)
+    untested = [p for p in pairs if p.result is None]
+    note = ""
+    if untested:
+        why = untested[0].note.removeprefix(f"{TEST_NOT_RUN}: ")
+        note = f"; {len(untested)} of them not tested ({why}), counted as p = 1"
     return ConditionComparison(
         omnibus=omnibus, posthoc=pairs,
         posthoc_reason=(f"omnibus {format_p(omnibus.p)} < {alpha:g}: Holm-corrected paired "
-                        f"tests of all {len(pairs)} pairs"),
+                        f"tests of all {len(pairs)} pairs{note}"),
     )

@@ -28,6 +28,12 @@ TEST_PAIRED_T = "paired t-test"
 TEST_WILCOXON = "Wilcoxon signed-rank test"
 TEST_RM_ANOVA = "repeated-measures ANOVA"
 TEST_FRIEDMAN = "Friedman test"
+TEST_NOT_RUN = "not run"
+ROW_KEYS = ("measure", "conditions", "test", "statistic_name", "statistic", "df", "df1", "df2",
+            "p", "p_method", "effect_size_name", "effect_size", "n", "normality_p",
+            "sphericity_w", "sphericity_p", "epsilon_gg", "epsilon_hf", "p_gg", "p_exact",
+            "p_normal", "excluded", "reason")
+"""Keys of :meth:`HypothesisTestResult.to_row`, in order."""
 
 
 def format_p(p: float) -> str:
@@ -172,18 +178,41 @@ class HypothesisTestResult:
 
 @dataclass(frozen=True)
 class PairwiseComparison:
-    """One Holm-corrected pairwise post-hoc test."""
+    """One Holm-corrected pairwise post-hoc test, or a pair that could not be tested.
 
-    result: HypothesisTestResult
-    """The paired test of the two conditions (selected by Lilliefors as in ``paired_test``)."""
+    A pair whose paired test cannot be computed (e.g. fewer than 4 subjects for the
+    Lilliefors check) has ``result`` None, ``p_holm`` NaN, ``reject`` False and the reason
+    in ``note``; the omnibus result beside it stands.
+    """
+
+    result: HypothesisTestResult | None
+    """The paired test of the two conditions (selected by Lilliefors as in ``paired_test``),
+    None when it could not be computed."""
     p_holm: float
-    """Holm-adjusted p over all pairs of the family."""
+    """Holm-adjusted p over all pairs of the family (NaN for a pair not tested)."""
     reject: bool
     """True if ``p_holm`` < alpha."""
+    conditions: tuple[str, ...] = ()
+    """The two conditions (taken from ``result`` when not given)."""
+    note: str = ""
+    """Why the pair was not tested (empty when it was)."""
+
+    def __post_init__(self) -> None:
+        if not self.conditions and self.result is not None:
+            object.__setattr__(self, "conditions", self.result.conditions)
 
     def to_row(self, measure: str | None = None) -> dict[str, object]:
-        """Flat dict: the paired test's row plus ``p_holm`` and ``reject``."""
-        return {**self.result.to_row(measure), "p_holm": self.p_holm, "reject": self.reject}
+        """Flat dict: the paired test's row plus ``p_holm`` and ``reject``.
+
+        A pair not tested gives test "not run" with the reason.
+        """
+        if self.result is None:
+            row: dict[str, object] = dict.fromkeys(ROW_KEYS)
+            row.update(measure=measure, conditions=" vs ".join(self.conditions),
+                       test=TEST_NOT_RUN, excluded="", reason=self.note)
+        else:
+            row = self.result.to_row(measure)
+        return {**row, "p_holm": self.p_holm, "reject": self.reject}
 
 
 @dataclass(frozen=True)

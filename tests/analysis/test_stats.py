@@ -376,8 +376,6 @@ def test_paired_test_input_errors():
         stats.paired_test([1, 2, 3], [2, 3, 5])
     with pytest.raises(StatisticsInputError, match="same length"):
         stats.paired_test([1, 2, 3, 4], [1, 2, 3])
-    with pytest.raises(StatisticsInputError, match="all 5 differences a − b are zero"):
-        stats.paired_test([1, 2, 3, 4, 5], [1, 2, 3, 4, 5])
     with pytest.raises(StatisticsInputError, match=r"missing values \(NaN\) in pairs pair 1"):
         stats.paired_test([1, np.nan, 3, 4, 5], [2, 3, 5, 4, 7])
 
@@ -525,3 +523,62 @@ def test_public_api_is_complete():
     for name in ("cronbach_alpha", "mean_interitem_correlation", "paired_test", "mauchly",
                  "repeated_measures_test"):
         assert name in stats.__all__
+
+
+# ---------------------------------------------------------------- degenerate but clear data
+# (issue 19, cases 1 and 2: each reproduction with the numbers it gives)
+
+
+def test_a_post_hoc_pair_without_differences_keeps_the_omnibus_result():
+    r1 = np.array([7, 6, 8, 5, 7, 6, 9, 7, 6, 8.])
+    data = np.c_[r1, r1, r1 - [1, 2, 1, 1, 2, 1, 1, 3, 1, 2]]
+    omnibus = stats.repeated_measures_test(data)
+    assert omnibus.test == "Friedman test"
+    assert omnibus.statistic == pytest.approx(20.0) and omnibus.df == 2.0
+    assert omnibus.p == pytest.approx(4.54e-05, rel=1e-3)
+    comparison = stats.compare_conditions(data)
+    assert comparison.omnibus == omnibus
+    same, *others = comparison.posthoc
+    assert same.result.p == 1.0 and same.result.statistic == 0.0
+    assert "no difference" in same.result.p_method and not same.reject
+    # every difference of the other pairs is positive: exact p = 2 / 2^10 (all sign flips);
+    # Holm over the three pairs with the identical pair at p = 1 multiplies it by 3
+    assert [o.result.p for o in others] == pytest.approx([2 / 2**10] * 2)
+    assert [o.p_holm for o in others] == pytest.approx([3 * 2 / 2**10] * 2)
+    assert all(o.reject for o in others)
+
+
+def test_post_hoc_pairs_that_cannot_be_tested_are_reported_beside_the_omnibus_test():
+    data = np.array([[1, 2, 3, 4], [2, 3, 4, 6], [0, 1, 3, 5.]])
+    comparison = stats.compare_conditions(data)
+    assert comparison.omnibus.test == "Friedman test"
+    assert comparison.omnibus.p == pytest.approx(0.0293, abs=5e-5)
+    assert comparison.omnibus.statistic == pytest.approx(9.0)
+    assert len(comparison.posthoc) == 6
+    for pair in comparison.posthoc:
+        assert pair.result is None and np.isnan(pair.p_holm) and not pair.reject
+        assert "needs at least 4 pairs, found 3" in pair.note
+        row = pair.to_row("PR")
+        assert row["test"] == "not run" and row["conditions"] == " vs ".join(pair.conditions)
+    assert "6 of them not tested" in comparison.posthoc_reason
+
+
+def test_no_subject_by_condition_variance_is_tested_by_friedman():
+    data = np.random.default_rng(3).normal(5, 1, (8, 1)) + np.array([0, 1, 2])
+    result = stats.repeated_measures_test(data)
+    assert result.test == "Friedman test"
+    assert result.statistic == pytest.approx(16.0) and result.effect_size == pytest.approx(1.0)
+    assert result.p == pytest.approx(math.exp(-16 / 2))   # χ²(2) survival: e^(−χ²/2)
+    assert "no subject × condition variance" in result.reason
+    assert stats.compare_conditions(data).omnibus == result
+
+
+def test_all_zero_differences_mean_no_difference_as_matlab_signrank():
+    a = [1.0, 2.0, 3.0, 4.0, 5.0]
+    for result in (stats.paired_test(a, a), stats.wilcoxon_signed_rank(a, a)):
+        assert result.test == "Wilcoxon signed-rank test"
+        assert (result.statistic, result.p, result.effect_size) == (0.0, 1.0, 0.0)
+        assert result.n_nonzero == 0 and "no difference" in result.reason
+    equal = stats.friedman(np.tile([[2.0], [3.0], [5.0], [1.0]], 3))
+    assert (equal.statistic, equal.p, equal.effect_size) == (0.0, 1.0, 0.0)
+    assert stats.repeated_measures_test(np.tile([[2.0], [3.0], [5.0]], 3)).p == 1.0
