@@ -1,9 +1,11 @@
-"""Reading the analysed recordings of a study: cache first, then ``processes`` processes.
+"""Reading the analysed recordings of a study in ``processes`` processes, through the cache.
 
-Each worker reads a recording with :func:`analysis.data.trial_data.read_trial` (the reader of
-``ratings.recording.reader`` on the analysis topics only, plus the file's sha256) and sends back
-only the derived :class:`~analysis.data.trial_data.TrialData` (a few kB), so the derivation and the
-hashing run in parallel too — the reason this does not call
+Each worker hashes a recording and, if its sha256 is the one study.db recorded and the cache
+holds that content's derivation, returns it; otherwise it reads the file with
+:func:`analysis.data.trial_data.read_trial` (the reader of ``ratings.recording.reader`` on
+the analysis topics only). It sends back only the derived
+:class:`~analysis.data.trial_data.TrialData` (a few kB), so the derivation and the hashing run
+in parallel too — the reason this does not call
 ``ratings.recording.reader.read_trials``, which returns whole recordings to the caller. Workers are
 forked (as ``read_trials`` does, with the parent's objects frozen for the GC); results go into the
 cache (:mod:`analysis.data.trial_cache`) when their sha256 is the one study.db recorded.
@@ -31,38 +33,48 @@ class ReadJob:
     sha256: str
 
 
-def _attempt(path: Path) -> TrialData | str:
+def _attempt(job: ReadJob, cache: Path | None) -> tuple[TrialData | str, bool]:
+    """Return the job's data (or error text) and whether it came from the cache."""
     from ratings.exceptions import RatingsError
 
+    hits = []
+
+    def cached(sha256: str) -> TrialData | None:
+        # the content study.db recorded, and only that, may come from the cache
+        found = load_cached(cache, job.path, sha256) if sha256 == job.sha256 else None
+        hits.append(found is not None)
+        return found
+
     try:
-        return read_trial(path)
+        return read_trial(job.path, cached if cache is not None else None), any(hits)
     except (RatingsError, OSError, ValueError, KeyError) as error:
-        return f"{type(error).__name__}: {error}"
+        return f"{type(error).__name__}: {error}", False
 
 
 def read_all(jobs: Sequence[ReadJob], processes: int, cache: Path | None,
               progress: bool) -> dict[tuple[str, int], TrialData | str]:
-    """Return the derived data of every job: cached, else read in ``processes`` processes.
+    """Return the derived data of every job, from the cache where the content allows.
 
-    A recording that cannot be read gives the error text instead of its data, so that all
-    problems of a study are reported together.
+    Every file is hashed (see :mod:`analysis.data.trial_cache`); a recording that cannot be
+    read gives the error text instead of its data, so that all problems of a study are
+    reported together.
     """
     from tqdm import tqdm
 
     results: dict[tuple[str, int], TrialData | str] = {}
-    todo = []
-    for job in jobs:
-        cached = load_cached(cache, job.path, job.sha256) if cache is not None else None
-        if cached is None:
-            todo.append(job)
-        else:
-            results[job.key] = cached
-    bar = tqdm(total=len(jobs), initial=len(results), desc="reading recordings", unit="trial",
+    from_cache: set[tuple[str, int]] = set()
+
+    def keep(job: ReadJob, outcome: tuple[TrialData | str, bool]) -> None:
+        results[job.key] = outcome[0]
+        if outcome[1]:
+            from_cache.add(job.key)
+
+    bar = tqdm(total=len(jobs), desc="reading recordings", unit="trial",
                disable=not progress, leave=False)
     try:
-        if processes <= 1 or len(todo) <= 1:
-            for job in todo:
-                results[job.key] = _attempt(job.path)
+        if processes <= 1 or len(jobs) <= 1:
+            for job in jobs:
+                keep(job, _attempt(job, cache))
                 bar.update()
         else:
             import multiprocessing
@@ -72,15 +84,16 @@ def read_all(jobs: Sequence[ReadJob], processes: int, cache: Path | None,
             context = multiprocessing.get_context("fork" if "fork" in methods else "spawn")
             # forked workers must not copy the parent's objects in a GC pass
             with frozen_gc(), ProcessPoolExecutor(processes, mp_context=context) as pool:
-                futures = {pool.submit(_attempt, job.path): job for job in todo}
+                futures = {pool.submit(_attempt, job, cache): job for job in jobs}
                 for future in as_completed(futures):
-                    results[futures[future].key] = future.result()
+                    keep(futures[future], future.result())
                     bar.update()
     finally:
         bar.close()
     if cache is not None:
-        for job in todo:
+        for job in jobs:
             data = results[job.key]
-            if isinstance(data, TrialData) and data.sha256 == job.sha256:
+            if (isinstance(data, TrialData) and data.sha256 == job.sha256
+                    and job.key not in from_cache):
                 store_cached(cache, data)
     return results

@@ -21,13 +21,15 @@ section ids are carried forward from the previous sample.
 
 :func:`read_trial` reads one file (only the topics needed), hashes it and derives a
 :class:`TrialData`; it is a pure function of the file, so its result is cached on disk by
-the file's sha256 (:mod:`analysis.data.trial_cache`).
+the file's sha256 (:mod:`analysis.data.trial_cache`): given a ``cached`` lookup, it returns
+the entry of the sha256 it has just computed instead of parsing the file.
 """
 
 from __future__ import annotations
 
 import hashlib
 import mmap
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -67,8 +69,6 @@ class TrialData:
         The recording.
     sha256 : str
         sha256 (hex) of the file as read.
-    size, mtime_ns : int
-        File size [bytes] and modification time [ns] when read (cache validation).
     samples : int
         Length of the 100 Hz grid (largest tick + 1).
     t : numpy.ndarray, shape (M,)
@@ -98,8 +98,6 @@ class TrialData:
 
     path: str
     sha256: str
-    size: int
-    mtime_ns: int
     samples: int
     t: np.ndarray
     section: np.ndarray
@@ -223,8 +221,16 @@ def _counts(column: pd.Series) -> dict[str, int]:
     return {str(value): int(n) for value, n in counts.items()}
 
 
-def read_trial(path: str | Path) -> TrialData:
+def read_trial(path: str | Path,
+               cached: Callable[[str], TrialData | None] | None = None) -> TrialData:
     """Read one recording (analysis topics only), hash it and derive its :class:`TrialData`.
+
+    Parameters
+    ----------
+    path : str or Path
+    cached : callable, optional
+        ``cached(sha256)`` returns the stored derivation of a file with that content, or
+        None; called with the sha256 of the file as it is now, before anything is parsed.
 
     Raises
     ------
@@ -247,7 +253,9 @@ def read_trial(path: str | Path) -> TrialData:
         with open(path, "rb") as stream:
             content = mmap.mmap(stream.fileno(), 0, access=mmap.ACCESS_READ)
     digest = hashlib.sha256(content).hexdigest()
+    known = cached(digest) if cached is not None else None
+    if known is not None:
+        return known
     recording = read_recording(path, topics=ANALYSIS_TOPICS, warn=False, content=content)
-    return TrialData(path=str(path), sha256=digest, size=status.st_size,
-                     mtime_ns=status.st_mtime_ns, **derive(recording))
+    return TrialData(path=str(path), sha256=digest, **derive(recording))
 

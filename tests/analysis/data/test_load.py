@@ -1,5 +1,6 @@
 import hashlib
 import json
+import os
 
 import numpy as np
 import pandas as pd
@@ -160,6 +161,25 @@ def test_a_changed_recording_is_found_although_cached(planted_data, study_copy):
         stream.write(b"\0")
     with pytest.raises(StudyDataError, match=rf"{target.name}.*P02.*sha256 expected"):
         load_study(folder)
+
+
+def test_a_flipped_byte_with_size_and_mtime_restored_is_found_through_the_cache(
+        planted_data, study_copy):
+    """Issue 22 item 4: the cache is keyed on content (sha256), not on size + mtime."""
+    folder = study_copy()
+    assert any((folder / ".cache" / "analysis").glob("*.npz"))       # a warm cache
+    trials = planted_data.trials
+    target = folder / trials.loc[trials["analysed"] & (trials["participant"] == "P05"),
+                                 "file"].iloc[0]
+    before = target.stat()
+    content = bytearray(target.read_bytes())
+    content[len(content) // 2] ^= 0x01
+    target.write_bytes(bytes(content))
+    os.utime(target, ns=(before.st_atime_ns, before.st_mtime_ns))
+    after = target.stat()
+    assert (after.st_size, after.st_mtime_ns) == (before.st_size, before.st_mtime_ns)
+    with pytest.raises(StudyDataError, match=rf"{target.name}.*P05.*sha256 expected"):
+        load_study(folder)                                           # cache on, as by default
 
 
 @pytest.mark.parametrize(("content", "what"), [
