@@ -87,12 +87,17 @@ def test_rows(matrix: pd.DataFrame, measure: str, labels: dict, codes: dict[str,
     columns = [str(c) for c in matrix.columns]
     named = {**labels, "measure": measure,
              "codes": " vs ".join(codes.get(c, c) for c in columns)}
+    not_run = {**named, "kind": "omnibus", "conditions": " vs ".join(columns),
+               "test": "not run", "n": int(matrix.notna().all(axis=1).sum())}
+    if matrix.shape[0] == 0:
+        return [{**not_run, "reason": "no participant to compare: none of the analysed "
+                                      "participants is included"}]
+    if not matrix.notna().to_numpy().any():
+        return [{**not_run, "reason": f"no included participant has a {measure} value"}]
     try:
         comparison = compare_conditions(matrix, alpha=alpha, nan_policy="omit")
     except StatisticsInputError as error:
-        return [{**named, "kind": "omnibus", "conditions": " vs ".join(columns),
-                 "test": "not run", "n": int(matrix.notna().all(axis=1).sum()),
-                 "reason": str(error)}]
+        return [{**not_run, "reason": str(error)}]
     rows = [{**named, "kind": "omnibus", **comparison.omnibus.to_row(measure),
              "posthoc": comparison.posthoc_reason}]
     for pair in comparison.posthoc:

@@ -15,7 +15,10 @@
   sections, and ε_OMI, the maximum |OMI| at 100 Hz over those sections and trials. The
   thesis estimates r "for each specific manoeuvre" and groups them; here r is computed over
   the pooled samples of a group (``scope`` ``group``) and, for reference, per section
-  (``scope`` ``section``).
+  (``scope`` ``section``). The 5 Hz samples of both courses are strongly autocorrelated, so
+  ``p`` is tested with the effective sample size ``n_effective``
+  (:func:`analysis.stats.pearson_autocorrelated`, Pyper & Peterman 1998; ``p_method`` names
+  it); ``p_independent`` is the p that treats the samples as independent, for comparison.
 """
 
 from __future__ import annotations
@@ -29,7 +32,7 @@ from analysis._measures import mean_course
 from analysis.data.load import StudyData
 from analysis.exceptions import StatisticsInputError, StudyDataError
 from analysis.omi import CHANNEL_UNITS, relative_deviation
-from analysis.stats import pearson
+from analysis.stats import pearson_autocorrelated
 from mca_runtime.motion import CUE_CHANNELS
 
 __all__ = ["OMI_PMI_COLUMNS", "OMI_RMS_COLUMNS", "default_reference", "omi_pmi_correlation",
@@ -38,7 +41,8 @@ __all__ = ["OMI_PMI_COLUMNS", "OMI_RMS_COLUMNS", "default_reference", "omi_pmi_c
 OMI_RMS_COLUMNS = ("block", "condition", "code", "channel", "unit", "rms", "reference",
                    "tau_percent", "trials", "samples")
 OMI_PMI_COLUMNS = ("block", "condition", "code", "scope", "group", "sections", "channel",
-                   "unit", "r", "p", "n", "max_abs_omi", "note")
+                   "unit", "r", "p", "n", "n_effective", "p_independent", "p_method",
+                   "max_abs_omi", "note")
 
 
 def rms_by_condition(stats: pd.DataFrame, conditions: Sequence[str],
@@ -155,8 +159,10 @@ def omi_pmi_correlation(data: StudyData, participants: Sequence[str]) -> pd.Data
                            "max_abs_omi": (float(peak[f"maxabs_{channel}"].max())
                                            if len(peak) else np.nan), "note": ""}
                     try:
-                        result = pearson(inside[channel], inside["mean"])
-                        row.update(r=result.r, p=result.p)
+                        result = pearson_autocorrelated(inside[channel], inside["mean"])
+                        row.update(r=result.r, p=result.p, n_effective=result.n_effective,
+                                   p_independent=result.p_independent,
+                                   p_method=result.p_method)
                     except StatisticsInputError as error:
                         row.update(r=np.nan, p=np.nan, note=str(error))
                     rows.append(row)

@@ -17,9 +17,24 @@ data are in, when the frozen protocol can no longer change); both are listed wit
 source. Samples where a trial has no valid CR value are left out of that condition
 (listwise), and so are trials beyond the shortest one's length.
 
+What cannot be computed is said, never silently dropped:
+
+* a trial without any valid CR sample is left out of its condition (named in ``note``); the
+  condition still counts with its other trials if at least two remain;
+* a constant trial makes the inter-item correlation undefined (its r with any other trial is
+  0/0) but not α, which is kept: the participant's α is the mean over the conditions where
+  α is defined, the mean inter-item r the mean over those where r is defined;
+* ``conditions`` counts the conditions the deciding measure rests on, ``conditions_planned``
+  those the protocol gives the participant; when they differ, ``note`` says so ("inclusion
+  rests on 2 of 3 conditions") with every reason;
+* a protocol without repeated trials (one repetition of every CR condition) cannot measure
+  reliability at all: then every participant is included, ``category`` ``not assessed``,
+  and :attr:`Reliability.note` says why (the report shows it) — excluding everyone for a
+  property the design cannot measure would empty the analysis without a word.
+
 ``category`` is what Fig. 6.6 / 7.4 colour: ``included``, ``borderline`` (included from the
 α borderline band by the inter-item correlation, from the inspection band, or by a manual
-override) or ``excluded``.
+override), ``excluded`` or ``not assessed``.
 """
 
 from __future__ import annotations
@@ -53,12 +68,15 @@ class Reliability:
         The rule applied (with every override).
     overrides : DataFrame
         participant, include, reason, source (protocol or analysis).
+    note : str
+        What limits the reliability check as a whole (empty when nothing does).
     """
 
     table: pd.DataFrame
     by_condition: pd.DataFrame
     rules: object
     overrides: pd.DataFrame
+    note: str = ""
 
     @property
     def included(self) -> list[str]:
@@ -99,14 +117,25 @@ def merge_overrides(rules, extra: Sequence) -> tuple[object, pd.DataFrame]:
     return replace(rules, overrides=tuple(rules.overrides) + tuple(extra)), frame
 
 
-def _condition_values(items: pd.DataFrame) -> tuple[float, float, int, str]:
+def _condition_values(items: pd.DataFrame) -> dict:
+    """α, mean inter-item r, samples and the notes of one condition (trials as columns)."""
+    notes = [f"r{int(r)}: no valid CR sample, left out" for r in items.columns
+             if not items[r].notna().any()]
+    items = items.loc[:, items.notna().any()]
+    values = {"trials": items.shape[1], "alpha": math.nan, "mean_interitem_r": math.nan}
+    if items.shape[1] < 2:
+        notes.append(f"{items.shape[1]} trial with valid CR: no repeated trials to compare")
+        return {**values, "samples": len(items.dropna()), "note": "; ".join(notes)}
     complete = items.dropna()
-    try:
-        alpha = cronbach_alpha(complete)
-        r = mean_interitem_correlation(complete)
-    except StatisticsInputError as error:
-        return math.nan, math.nan, len(complete), str(error)
-    return alpha, r, len(complete), ""
+    complete.columns = [f"r{int(r)}" for r in complete.columns]
+    for key, statistic in (("alpha", cronbach_alpha),
+                           ("mean_interitem_r", mean_interitem_correlation)):
+        try:
+            values[key] = statistic(complete)
+        except StatisticsInputError as error:
+            name = "α" if key == "alpha" else "r"
+            notes.append(f"{name} undefined: {str(error).split(': ', 1)[-1]}")
+    return {**values, "samples": len(complete), "note": "; ".join(notes)}
 
 
 def _category(rules, decision, alpha: float) -> str:
@@ -117,6 +146,16 @@ def _category(rules, decision, alpha: float) -> str:
     if rules.measure == "alpha" and alpha <= rules.alpha_min:
         return "borderline"
     return "included"
+
+
+_COLUMNS = ["participant", "synthetic", "alpha", "mean_interitem_r", "included", "reason",
+            "category", "needs_inspection", "measure", "conditions", "conditions_planned",
+            "trials", "note"]
+
+
+def _mean(rows: list[dict], key: str) -> tuple[float, int]:
+    values = [row[key] for row in rows if math.isfinite(row[key])]
+    return (float(np.mean(values)) if values else math.nan), len(values)
 
 
 def assess_reliability(data: StudyData, overrides: Sequence = ()) -> Reliability:
@@ -131,48 +170,51 @@ def assess_reliability(data: StudyData, overrides: Sequence = ()) -> Reliability
     from study.protocol.exclusion import decide_inclusion
 
     rules, override_frame = merge_overrides(data.protocol.exclusion, overrides)
-    cr = data.cr
+    cr_blocks = [b for b in data.protocol.blocks if "CR" in b.ratings]
+    planned = list(dict.fromkeys(c for b in cr_blocks for c in b.conditions))
+    assessable = any(b.repetitions >= 2 for b in cr_blocks)
+    note = "" if assessable or not cr_blocks else (
+        "reliability not assessable: the protocol rates every CR condition once (no repeated "
+        "trials to compare), so every participant is included without a reliability check")
     rows, per_condition = [], []
-    for participant, own in cr.groupby("participant", sort=False):
-        alphas, rs, used, notes, trials = [], [], 0, [], 0
+    for participant, own in data.cr.groupby("participant", sort=False):
+        conditions = []
         for condition, trial_rows in own.groupby("condition", sort=False):
             items = trial_rows.pivot_table(index="sample", columns="repetition", values="cr",
                                            dropna=False)
-            trials += items.shape[1]
-            if items.shape[1] < 2:
-                note = f"{items.shape[1]} trial: no repeated trials to compare"
-                alpha = r = math.nan
-                samples = len(items)
-            else:
-                alpha, r, samples, note = _condition_values(items)
-            if note:
-                notes.append(f"{condition}: {note}")
-            else:
-                alphas.append(alpha)
-                rs.append(r)
-                used += 1
-            per_condition.append({"participant": participant, "condition": condition,
-                                  "trials": items.shape[1], "samples": samples, "alpha": alpha,
-                                  "mean_interitem_r": r, "note": note})
-        alpha = float(np.mean(alphas)) if alphas else math.nan
-        r = float(np.mean(rs)) if rs else math.nan
+            conditions.append({"participant": participant, "condition": condition,
+                               **_condition_values(items)})
+        per_condition += conditions
+        alpha, with_alpha = _mean(conditions, "alpha")
+        r, with_r = _mean(conditions, "mean_interitem_r")
+        used = with_alpha if rules.measure == "alpha" else with_r
+        notes = [f"{c['condition']}: {c['note']}" for c in conditions if c["note"]]
+        missing = [c for c in planned if c not in {row["condition"] for row in conditions}]
+        notes += [f"{c}: no CR trial" for c in missing]
+        row = {"participant": participant, "synthetic": bool(own["synthetic"].iloc[0]),
+               "alpha": alpha, "mean_interitem_r": r, "measure": rules.measure,
+               "conditions": used, "conditions_planned": len(planned),
+               "trials": sum(c["trials"] for c in conditions), "needs_inspection": False}
+        if not assessable:
+            rows.append({**row, "included": True, "reason": note, "category": "not assessed",
+                         "note": ""})
+            continue
+        rests = (f"inclusion rests on {used} of {len(planned)} conditions"
+                 if used < len(planned) else "")
+        row["note"] = "; ".join(filter(None, [rests, *notes]))
         try:
             decision = decide_inclusion(rules, participant, alpha=alpha, interitem_r=r,
                                         pearson_r=r)
-            reason = decision.reason
         except ValueError:
-            decision = None
-            reason = "reliability undefined: " + ("; ".join(notes) or "no CR trials")
-        if notes and decision is not None:
-            reason += " (not used: " + "; ".join(notes) + ")"
-        included = decision is not None and decision.included
-        rows.append({
-            "participant": participant, "synthetic": bool(own["synthetic"].iloc[0]),
-            "alpha": alpha, "mean_interitem_r": r, "included": included, "reason": reason,
-            "category": "excluded" if decision is None else _category(rules, decision, alpha),
-            "needs_inspection": bool(decision is not None and decision.needs_inspection),
-            "measure": rules.measure, "conditions": used, "trials": trials})
-    table = pd.DataFrame(rows, columns=["participant", "synthetic", "alpha", "mean_interitem_r",
-                                        "included", "reason", "category", "needs_inspection",
-                                        "measure", "conditions", "trials"])
-    return Reliability(table, pd.DataFrame(per_condition), rules, override_frame)
+            rows.append({**row, "included": False, "category": "excluded",
+                         "reason": "reliability undefined: " + ("; ".join(notes)
+                                                                or "no CR trials")})
+            continue
+        rows.append({**row, "included": decision.included, "reason": decision.reason,
+                     "category": _category(rules, decision, alpha),
+                     "needs_inspection": decision.needs_inspection})
+    return Reliability(pd.DataFrame(rows, columns=_COLUMNS),
+                       pd.DataFrame(per_condition, columns=["participant", "condition", "trials",
+                                                            "samples", "alpha",
+                                                            "mean_interitem_r", "note"]),
+                       rules, override_frame, note)

@@ -10,7 +10,9 @@ The thesis' analysis (ch. 6.6, 6.6.1, 7.5, 8.7) as functions of plain tables —
   p > 0.05, else Friedman; :func:`compare_conditions` adds the 2-vs-k split and
   Holm-corrected :func:`posthoc_pairwise` tests after a significant omnibus test;
 * validity and descriptives: :func:`pearson`, :func:`zscore_differences`,
-  :func:`validity_correlation`, :func:`describe` (eq. 6.4-6.6).
+  :func:`validity_correlation`, :func:`describe` (eq. 6.4-6.6);
+* correlations of time series: :func:`pearson_autocorrelated` with
+  :func:`effective_sample_size` (Pyper & Peterman 1998) for the OMI–PMI table.
 
 SciPy/statsmodels compute what they can (t-test, Wilcoxon ranks and exact p, Lilliefors,
 Friedman, AnovaRM F, Holm, Pearson); written here are what they lack: Mauchly's test, the
@@ -46,8 +48,11 @@ Conventions (implementations differ; these are fixed):
 from __future__ import annotations
 
 from analysis._stats.correlation import (
+    EFFECTIVE_N_MAX_LAG,
     describe,
+    effective_sample_size,
     pearson,
+    pearson_autocorrelated,
     validity_correlation,
     zscore,
     zscore_differences,
@@ -81,6 +86,7 @@ from analysis._stats.results import (
 from analysis._stats.sphericity import mauchly
 
 __all__ = [
+    "EFFECTIVE_N_MAX_LAG",
     "EXACT_WILCOXON_MAX_N",
     "ConditionComparison",
     "CorrelationResult",
@@ -92,6 +98,7 @@ __all__ = [
     "compare_conditions",
     "cronbach_alpha",
     "describe",
+    "effective_sample_size",
     "format_p",
     "friedman",
     "lilliefors_p",
@@ -100,6 +107,7 @@ __all__ = [
     "paired_t_test",
     "paired_test",
     "pearson",
+    "pearson_autocorrelated",
     "posthoc_pairwise",
     "rank_biserial_r",
     "repeated_measures_test",

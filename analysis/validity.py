@@ -42,6 +42,7 @@ __all__ = ["VALIDITY_COLUMNS", "matched_conditions", "validity"]
 VALIDITY_COLUMNS = ("block", "kind", "measure", "condition", "conditions", "section",
                     "section_name", "r", "p", "n", "ci_low", "ci_high", "note")
 """Columns of validity.csv."""
+_NOBODY = "no participant: none of the analysed participants is included"
 
 
 def matched_conditions(data: StudyData, block_a: str, block_b: str) -> list[tuple[str, str]]:
@@ -57,6 +58,8 @@ def matched_conditions(data: StudyData, block_a: str, block_b: str) -> list[tupl
 
 def _correlate(x: pd.Series, y: pd.Series, labels: dict) -> dict:
     both = pd.concat([x, y], axis=1).dropna()
+    if not len(x):
+        return {**labels, "r": np.nan, "p": np.nan, "n": 0, "note": _NOBODY}
     note = (f"{len(x) - len(both)} participants without both values left out"
             if len(both) < len(x) else "")
     try:
@@ -73,6 +76,9 @@ def _difference_rows(cr: pd.DataFrame, pr: pd.DataFrame, labels: dict,
     for a, b in combinations(conditions, 2):
         both = pd.concat([cr[a], cr[b], pr[a], pr[b]], axis=1).dropna()
         row = {**labels, "conditions": f"{a} - {b}", "n": len(both)}
+        if not len(cr):
+            rows.append({**row, "r": np.nan, "p": np.nan, "note": _NOBODY})
+            continue
         try:
             result = validity_correlation(*(both.iloc[:, k] for k in range(4)))
         except StatisticsInputError as error:

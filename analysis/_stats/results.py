@@ -241,11 +241,17 @@ class CorrelationResult:
     """Lower end of the 95 % confidence interval (Fisher z)."""
     ci_high: float
     """Upper end of the 95 % confidence interval (Fisher z)."""
+    n_effective: float | None = None
+    """Effective sample size of autocorrelated series (None: the n pairs are independent)."""
+    p_independent: float | None = None
+    """p as if the pairs were independent (given with ``n_effective``, for comparison)."""
+    p_method: str = "t distribution, n − 2 df (independent pairs)"
+    """How ``p`` and the interval were obtained."""
 
     @property
-    def df(self) -> int:
-        """Degrees of freedom n − 2."""
-        return self.n - 2
+    def df(self) -> float:
+        """Degrees of freedom of the t test of r: n − 2, or n_eff − 2."""
+        return (self.n if self.n_effective is None else self.n_effective) - 2
 
     def __iter__(self) -> Iterator[float]:
         """Unpack as ``r, p``."""

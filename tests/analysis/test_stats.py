@@ -582,3 +582,51 @@ def test_all_zero_differences_mean_no_difference_as_matlab_signrank():
     equal = stats.friedman(np.tile([[2.0], [3.0], [5.0], [1.0]], 3))
     assert (equal.statistic, equal.p, equal.effect_size) == (0.0, 1.0, 0.0)
     assert stats.repeated_measures_test(np.tile([[2.0], [3.0], [5.0]], 3)).p == 1.0
+
+
+# ---------------------------------------------------------------- autocorrelated correlation
+# (issue 19, case 4; the false-positive simulation is benchmarks/omi_pmi_autocorrelation.py)
+
+
+def _ar1(rng, n: int, phi: float) -> np.ndarray:
+    x = np.zeros(n + 500)
+    e = rng.standard_normal(n + 500)
+    for k in range(1, x.size):
+        x[k] = phi * x[k - 1] + e[k]
+    return x[500:]
+
+
+def test_effective_sample_size_is_bartletts_sum_of_lag_products():
+    rng = np.random.default_rng(5)
+    x, y = _ar1(rng, 240, 0.8), _ar1(rng, 240, 0.6)
+
+    def acf(v, j):  # the biased estimator, by its definition
+        c = v - v.mean()
+        return float(np.sum(c[:-j] * c[j:]) / np.sum(c * c))
+
+    lags = range(1, 120 + 1)
+    expected = 240 / (1 + 2 * sum(acf(x, j) * acf(y, j) for j in lags))
+    assert stats.effective_sample_size(x, y) == pytest.approx(expected, rel=1e-10)
+
+
+def test_effective_sample_size_of_long_ar1_series_is_the_analytic_one():
+    rng = np.random.default_rng(6)
+    n, phi = 20000, 0.9
+    x, y = _ar1(rng, n, phi), _ar1(rng, n, phi)
+    analytic = n * (1 - phi**2) / (1 + phi**2)         # Bartlett for two AR(1) series
+    assert stats.effective_sample_size(x, y, max_lag=0.01) == pytest.approx(analytic, rel=0.1)
+
+
+def test_autocorrelated_pearson_keeps_r_and_widens_p_and_interval():
+    rng = np.random.default_rng(7)
+    x = _ar1(rng, 300, 0.95)
+    y = 0.3 * x + _ar1(rng, 300, 0.95)
+    plain, adjusted = stats.pearson(x, y), stats.pearson_autocorrelated(x, y)
+    assert adjusted.r == plain.r and adjusted.p_independent == plain.p
+    assert adjusted.n_effective < 60 and adjusted.p > plain.p
+    t = adjusted.r * np.sqrt((adjusted.n_effective - 2) / (1 - adjusted.r**2))
+    assert adjusted.p == pytest.approx(2 * sps.t.sf(abs(t), adjusted.n_effective - 2))
+    assert adjusted.ci_low < plain.ci_low and adjusted.ci_high > plain.ci_high
+    assert "effective sample size" in adjusted.p_method
+    white = stats.pearson_autocorrelated(rng.normal(size=50), rng.normal(size=50))
+    assert white.n_effective <= 50

@@ -213,6 +213,11 @@ def test_omi_pmi_correlation_finds_the_dominant_channels(planted_analysis):
         eps = table["max_abs_omi"]
         assert eps.loc[("lat_yaw", "f_y")] > eps.loc[("long_acc", "f_y")]
         assert eps.loc[("long_acc", "f_x")] > eps.loc[("lat_yaw", "f_x")]
+    # the p of autocorrelated 5 Hz courses uses the effective sample size, never more than n
+    tested = corr.dropna(subset=["r"])
+    assert (tested["n_effective"] <= tested["n"]).all()
+    assert (tested["p"] >= tested["p_independent"] - 1e-12).all()
+    assert tested["p_method"].str.contains("effective sample size").all()
 
 
 def test_fitted_rating_model_weights_are_near_the_planted_ones(planted_analysis):
@@ -275,3 +280,17 @@ def test_validity_rows(planted_data, planted_analysis):
     assert validity["r"].between(-1, 1).all()
     gains = validity[validity["kind"] == "max CR vs PR"]
     assert (gains["n"] == len(planted_analysis.included)).all()
+
+
+def test_a_study_without_included_participants_says_so_in_every_table(planted_data):
+    """Issue 19 case 6: no "needs at least 2 conditions, found 0" for an empty study."""
+    people = planted_data.participants.loc[planted_data.participants["analysed"], "participant"]
+    overrides = tuple(parse_override(f"{p}:exclude:test of an empty study") for p in people)
+    analysis = analyze_study(planted_data, AnalysisOptions(overrides=overrides))
+    assert analysis.included == ()
+    for table in (analysis.tests.overall, analysis.tests.sections, analysis.tests.consistency):
+        assert len(table) and (table["test"] == "not run").all()
+        assert (table["reason"] == "no participant to compare: none of the analysed "
+                                   "participants is included").all()
+    assert analysis.validity["note"].str.startswith("no participant").all()
+    assert analysis.omi_pmi.empty and analysis.fits.table.empty
