@@ -10,8 +10,10 @@ printed by ``cuelab demo``):
   and the included participants (effective parameters of :func:`analysis.rating_fits.
   planted_model`); the condition with the smallest planted PMI must rank best by the
   measured mean CR, PR and SPR of its block;
-* the participants excluded by the reliability rule must be exactly the planted
-  inconsistent raters;
+* every planted inconsistent rater must be excluded by the reliability rule, and every
+  excluded participant must be a planted inconsistent or borderline rater (a borderline
+  rater's reliability lies near the inclusion limit by design, so either decision is right
+  for them; the detail lists how each was decided);
 * the pooled fitted weights must be near the planted ones: contribution error (see
   :mod:`analysis.rating_fits`) at most :data:`WEIGHT_TOLERANCE`, and N within ±1 sample.
 """
@@ -111,13 +113,22 @@ def planted_checks(data: StudyData, reliability, tests, fits,
                                    + ", ".join(f"{c} {v:.2f}" for c, v in means.items())})
     table = reliability.table
     if len(table):
-        inconsistent = sorted(p for p in table["participant"]
-                              if p in planted and not planted[p].get("consistent", True))
+        kind = {p: planted[p].get("kind", "consistent" if planted[p].get("consistent", True)
+                                  else "inconsistent")
+                for p in table["participant"] if p in planted}
+        inconsistent = sorted(p for p, k in kind.items() if k == "inconsistent")
+        borderline = sorted(p for p, k in kind.items() if k == "borderline")
         excluded = sorted(table.loc[~table["included"], "participant"])
+        decided = table.set_index("participant")
         rows.append({"check": "inconsistent raters excluded", "block": "",
                      "expected": " ".join(inconsistent) or "none",
-                     "found": " ".join(excluded) or "none", "passed": inconsistent == excluded,
-                     "detail": f"{len(table)} participants rated by CR"})
+                     "found": " ".join(excluded) or "none",
+                     "passed": set(inconsistent) <= set(excluded) <= set(inconsistent)
+                     | set(borderline),
+                     "detail": f"{len(table)} participants rated by CR; planted borderline: "
+                               + (", ".join(f"{p} ({decided.loc[p, 'category']}, r "
+                                            f"{decided.loc[p, 'mean_interitem_r']:.2f})"
+                                            for p in borderline) or "none")})
     pooled = fits.planted
     if len(pooled):
         pooled = pooled[pooled["participant"] == "pooled"]

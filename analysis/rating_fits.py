@@ -24,9 +24,11 @@ average then still sees the OMI in order). ``filled`` counts them.
 
 Synthetic participants (``planted_vs_fitted.csv``): the planted weights, N and C against the
 fitted ones, per participant and pooled (the mean of the included participants' planted
-values against ``RM_M,trials``). An inconsistent rater's effective planted weights are
-``signal_fraction`` times the weights and their offset includes ``(1 - signal_fraction)``
-times the wander mean. Besides the relative error of each weight, ``contribution_error`` is
+values against ``RM_M,trials``). An inconsistent or borderline rater's effective planted
+weights are ``signal_fraction`` times the weights and their offset includes
+``(1 - signal_fraction)`` times the wander mean; the drive-to-drive variation of the rating
+has mean one and leaves the expected rating unchanged (:mod:`study.synthetic.participant`).
+Besides the relative error of each weight, ``contribution_error`` is
 ‖(w_fit − w_planted) · rms|OMI|‖ / ‖w_planted · rms|OMI|‖ over the channels: the error in
 rating points the weights make on this study's OMI (a weight on a channel with tiny OMI is
 not identifiable, and does not matter).
@@ -134,7 +136,7 @@ def planted_model(planted: dict) -> tuple[np.ndarray, int, float]:
     share = float(planted.get("signal_fraction", 1.0))
     weights = share * np.asarray(planted["weights"], dtype=float)
     offset = float(planted.get("offset", 0.0))
-    if not planted.get("consistent", True):
+    if share < 1.0:
         offset += (1.0 - share) * float(planted.get("wander_mean", 0.0))
     return weights, int(planted["window"]), offset
 

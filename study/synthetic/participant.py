@@ -5,17 +5,36 @@ structure the analysis fits, RM_M (thesis eq. 6.1-6.2, ch. 6.4.4, 6.6.4)::
 
     OMI[k]  = y_V[k] - y_S[k]          at 100 Hz, channels f_x f_y f_z ω_x ω_y ω_z (ch. 6.5)
     O[j]    = mean of OMI over block j  (20 samples = 0.2 s, the 5 Hz rating grid)
-    R[j]    = MA_N( Σ_i w_i |O_i[j]| ) + C + e[j]                         (eq. 6.1 with gain)
+    s[j]    = MA_N( Σ_i w_i |O_i[j]| )                                   (eq. 6.1 with gain)
+    R[j]    = C + c_t + m_t[j] · s[j] + e[j]
 
 where ``MA_N`` is the causal moving average of eq. 6.1 with zero initial conditions, ``w``
 the participant's non-negative weights (the study's planted weights times an individual
-gain), ``C`` an individual offset and ``e`` white noise. The rating R[j] is held on the knob
+gain), ``C`` an individual offset and ``e`` white noise. People do not repeat themselves
+like that, so every drive t varies it (model version 2, calibrated to the reliability the
+thesis reports, ch. 6.6.1, 7.5.1, 8.7.1):
+
+* ``m_t[j] = g_t · exp(σ_f a[j] + σ_d b[j] − (σ_f² + σ_d²)/2)``: how strongly the same
+  incongruence is felt varies from event to event (``a``: AR(1), correlation time of an
+  event, σ_f) and drifts slowly within the drive (``b``: AR(1) of a minute, σ_d), and the
+  whole drive is rated with a gain g_t = exp(N(−σ_g²/2, σ_g)); all have mean 1, so the
+  mean rating is the model's and the rating-model fit stays unbiased;
+* ``c_t`` ~ N(0, σ_c): the resting level of the drive.
+
+A participant's *reliability* ρ — the expected correlation of two drives of the same
+condition at the population's reference coefficient of variation cv of s — fixes
+σ_f² + σ_d² = ln((cv²/ρ + 1)/(cv² + 1)) (the correlation of ``m_1 s`` and ``m_2 s`` with
+independent mean-one m); the drift takes its share of it. ρ is drawn per participant: most
+raters are *consistent* (ρ from a Beta distribution calibrated to ch. 6.6.1's mean α 0.77,
+σ 0.06), a few *borderline* (ρ near the inclusion limits of ch. 6.6.1 / 7.5.1) and a few
+*inconsistent* (below); a borderline rater's rating is partly (``signal_fraction``) the
+model, partly an own impression as an inconsistent rater's. The rating R[j] is held on the knob
 for the 20 samples of block j, so the 5 Hz block mean of the recorded CR is R[j] up to the
 knob's quantisation: ``raw = round(calibration.raw(R) / resolution) * resolution``, stopped at
 the knob's end stops ``[raw_min, raw_max]`` — a physical end stop, not a clipping of recorded
 data: the recorded raw value is what the device reports. An *inconsistent rater* replaces
 most of the model by an impression of their own that wanders slowly (AR(1)) and is drawn
-afresh for every drive, so their repetitions do not correlate.
+afresh for every drive, so their repetitions do not correlate (``kind`` ``inconsistent``).
 
 Post-hoc rating: ``PR = max(0, slope · peak(R) + intercept + e)`` (may exceed 10, ch. 6.4.1);
 section rating: ``SPR = clip_0^10(a · mean + (1 - a) · peak + bias + e)`` of R within the
@@ -50,6 +69,7 @@ from study.exceptions import SyntheticModelError
 
 __all__ = [
     "BLOCK",
+    "KINDS",
     "MODEL_VERSION",
     "PlantedParameters",
     "Population",
@@ -58,17 +78,21 @@ __all__ = [
     "correlation",
     "draw_demographics",
     "draw_planted",
+    "drive_modulation",
     "knob_raw",
     "latent_rating",
     "load_population",
+    "modulation_variance",
     "omi_channels",
     "posthoc_rating",
     "section_rating",
     "stream",
 ]
 
-MODEL_VERSION = 1
+MODEL_VERSION = 2
 """Version of the generating model; stored with the planted parameters."""
+KINDS = ("consistent", "borderline", "inconsistent")
+"""Kinds of synthetic raters (module docstring)."""
 BLOCK = 20
 """100 Hz samples per rating sample."""
 """OMI channels in the order of every (N, 6) array."""
@@ -100,6 +124,16 @@ class Population:
     gain_sd: float
     offset: tuple[float, float]
     noise_sd: tuple[float, float]
+    reliability_mean: float
+    reliability_sd: float
+    reference_cv: float
+    event_time_s: float
+    drift_time_s: float
+    drift_share: float
+    trial_gain_sd: float
+    trial_offset_sd: float
+    borderline_fraction: float
+    borderline_signal_fraction: tuple[float, float]
     inconsistent_fraction: float
     signal_fraction: tuple[float, float]
     wander_mean: float
@@ -167,6 +201,7 @@ def load_population(path: str | Path | None = None) -> Population:
     if low != int(low) or high != int(high):
         raise SyntheticModelError(f"{at}: window: expected integers, found {model['window']!r}")
     person, p_at = table("individual")
+    drives, r_at = table("reliability")
     odd, o_at = table("inconsistent")
     pr, pr_at = table("posthoc")
     spr, s_at = table("section")
@@ -181,6 +216,16 @@ def load_population(path: str | Path | None = None) -> Population:
         gain_sd=_number(person, "gain_sd", p_at, high=2.0),
         offset=_range(person, "offset", p_at, low=-_SCALE_MAX),
         noise_sd=_range(person, "noise_sd", p_at),
+        reliability_mean=_number(drives, "mean", r_at, low=0.01, high=0.99),
+        reliability_sd=_number(drives, "sd", r_at, high=0.3),
+        reference_cv=_number(drives, "reference_cv", r_at, low=0.01),
+        event_time_s=_number(drives, "event_time_s", r_at, low=RATING_SAMPLE_TIME),
+        drift_time_s=_number(drives, "drift_time_s", r_at, low=RATING_SAMPLE_TIME),
+        drift_share=_number(drives, "drift_share", r_at, high=1.0),
+        trial_gain_sd=_number(drives, "trial_gain_sd", r_at, high=1.0),
+        trial_offset_sd=_number(drives, "trial_offset_sd", r_at, high=_SCALE_MAX),
+        borderline_fraction=_number(drives, "borderline_fraction", r_at, high=1.0),
+        borderline_signal_fraction=_range(drives, "borderline_signal_fraction", r_at),
         inconsistent_fraction=_number(odd, "fraction", o_at, high=1.0),
         signal_fraction=_range(odd, "signal_fraction", o_at),
         wander_mean=_number(odd, "wander_mean", o_at, high=_SCALE_MAX),
@@ -220,8 +265,18 @@ class PlantedParameters:
         Standard deviation of the white noise e at 5 Hz [points].
     consistent : bool
         False for an inconsistent rater (to be excluded by the analysis).
+    kind : str
+        ``consistent``, ``borderline`` or ``inconsistent`` (:data:`KINDS`).
+    reliability : float
+        ρ: planted correlation of two drives at the reference cv (module docstring).
+    event_sd, drift_sd : float
+        σ_f, σ_d of the drive's log modulation [-]; event_time_s, drift_time_s their
+        correlation times [s].
+    trial_gain_sd, trial_offset_sd : float
+        σ_g [-] of the drive's log gain and σ_c [points] of its resting level.
     signal_fraction : float
-        Share of the model in the rating (1 for consistent raters).
+        Share of the model in the rating (1 for consistent raters; borderline and
+        inconsistent raters add their own wandering impression).
     posthoc, section : dict
         PR relation (``slope``, ``intercept``, ``sd``), SPR relation (``mean_share``,
         ``bias``, ``sd``).
@@ -242,6 +297,14 @@ class PlantedParameters:
     offset: float
     noise_sd: float
     consistent: bool
+    kind: str
+    reliability: float
+    event_sd: float
+    event_time_s: float
+    drift_sd: float
+    drift_time_s: float
+    trial_gain_sd: float
+    trial_offset_sd: float
     signal_fraction: float
     wander_mean: float
     wander_sd: float
@@ -294,6 +357,23 @@ def _uniform(rng: np.random.Generator, bounds: tuple[float, float]) -> float:
     return float(rng.uniform(bounds[0], bounds[1])) if bounds[1] > bounds[0] else bounds[0]
 
 
+def _beta(rng: np.random.Generator, mean: float, sd: float) -> float:
+    """Draw from the Beta distribution with this mean and standard deviation."""
+    if sd <= 0.0:
+        return mean
+    common = mean * (1.0 - mean) / sd**2 - 1.0
+    if common <= 0.0:
+        raise SyntheticModelError(f"reliability: sd {sd} too large for the mean {mean} of a "
+                                  "Beta distribution")
+    return float(rng.beta(mean * common, (1.0 - mean) * common))
+
+
+def modulation_variance(reliability: float, reference_cv: float) -> float:
+    """σ_f² + σ_d² that gives two drives the correlation ``reliability`` (module docstring)."""
+    cv2 = reference_cv**2
+    return float(np.log((cv2 / reliability + 1.0) / (cv2 + 1.0)))
+
+
 def draw_planted(
     study_seed: int,
     participant: str,
@@ -326,6 +406,12 @@ def draw_planted(
     consistent = bool(rng.uniform() >= population.inconsistent_fraction)
     signal_fraction = 1.0 if consistent else _uniform(rng, population.signal_fraction)
     dropout = rng.uniform() < population.dropout_probability
+    borderline = consistent and rng.uniform() < population.borderline_fraction
+    kind = "borderline" if borderline else ("consistent" if consistent else "inconsistent")
+    if borderline:
+        signal_fraction = _uniform(rng, population.borderline_signal_fraction)
+    reliability = _beta(rng, population.reliability_mean, population.reliability_sd)
+    variance = modulation_variance(reliability, population.reference_cv)
     return PlantedParameters(
         participant=participant,
         weights=tuple(gain * w for w in base),
@@ -333,6 +419,14 @@ def draw_planted(
         offset=_uniform(rng, population.offset),
         noise_sd=_uniform(rng, population.noise_sd),
         consistent=consistent,
+        kind=kind,
+        reliability=reliability,
+        event_sd=float(np.sqrt((1.0 - population.drift_share) * variance)),
+        event_time_s=population.event_time_s,
+        drift_sd=float(np.sqrt(population.drift_share * variance)),
+        drift_time_s=population.drift_time_s,
+        trial_gain_sd=population.trial_gain_sd,
+        trial_offset_sd=population.trial_offset_sd,
         signal_fraction=signal_fraction,
         wander_mean=population.wander_mean,
         wander_sd=population.wander_sd,
@@ -398,15 +492,40 @@ def block_means(x: ArrayLike, block: int = BLOCK) -> np.ndarray:
     return means
 
 
-def _wander(p: PlantedParameters, innovations: np.ndarray) -> np.ndarray:
-    a = math.exp(-RATING_SAMPLE_TIME / p.wander_time_s)
+def _ar1(innovations: np.ndarray, time_s: float) -> np.ndarray:
+    """Stationary unit-variance AR(1) at 5 Hz with correlation time ``time_s`` [s]."""
+    a = math.exp(-RATING_SAMPLE_TIME / time_s)
     driven = np.sqrt(1.0 - a * a) * innovations
     driven[0] = innovations[0]
-    return p.wander_mean + p.wander_sd * signal.lfilter([1.0], [1.0, -a], driven)
+    return signal.lfilter([1.0], [1.0, -a], driven)
+
+
+def _wander(p: PlantedParameters, innovations: np.ndarray) -> np.ndarray:
+    return p.wander_mean + p.wander_sd * _ar1(innovations, p.wander_time_s)
+
+
+def drive_modulation(p: PlantedParameters, event: ArrayLike, drift: ArrayLike,
+                     gain: float) -> np.ndarray:
+    """Return m_t[j] of one drive (module docstring): mean-one multiplicative variation.
+
+    Parameters
+    ----------
+    p : PlantedParameters
+    event, drift : array_like, shape (M,)
+        Standard-normal innovations of the event and drift processes.
+    gain : float
+        A standard-normal draw for the drive's gain g_t.
+    """
+    event, drift = np.asarray(event, dtype=float), np.asarray(drift, dtype=float)
+    log_m = (p.event_sd * _ar1(event, p.event_time_s) + p.drift_sd * _ar1(drift, p.drift_time_s)
+             - (p.event_sd**2 + p.drift_sd**2) / 2.0)
+    log_g = p.trial_gain_sd * gain - p.trial_gain_sd**2 / 2.0
+    return np.exp(log_m + log_g)
 
 
 def latent_rating(p: PlantedParameters, omi: ArrayLike, noise: ArrayLike,
-                  wander: ArrayLike | None = None) -> np.ndarray:
+                  wander: ArrayLike | None = None, modulation: ArrayLike | None = None,
+                  offset_shift: float = 0.0) -> np.ndarray:
     """Return the participant's rating R at 5 Hz (module docstring), unbounded [points].
 
     Parameters
@@ -418,6 +537,10 @@ def latent_rating(p: PlantedParameters, omi: ArrayLike, noise: ArrayLike,
         Standard-normal draws, one per 5 Hz sample (M = ceil(N / 20)); scaled by ``noise_sd``.
     wander : array_like, shape (>= M,), optional
         Standard-normal innovations of an inconsistent rater's own impression.
+    modulation : array_like, shape (>= M,), optional
+        m_t of the drive (:func:`drive_modulation`); 1 when not given.
+    offset_shift : float
+        c_t, the drive's change of the resting level [points].
     """
     o = np.abs(block_means(omi))
     m = o.shape[0]
@@ -426,14 +549,16 @@ def latent_rating(p: PlantedParameters, omi: ArrayLike, noise: ArrayLike,
         raise SyntheticModelError(f"noise: expected at least {m} draws, found {noise.shape[0]}")
     x = o @ np.asarray(p.weights, dtype=float)
     model = signal.lfilter(np.full(p.window, 1.0 / p.window), [1.0], x)
+    if modulation is not None:
+        model = model * np.asarray(modulation, dtype=float)[:m]
     rating = model
-    if not p.consistent:
+    if p.signal_fraction < 1.0:
         if wander is None or len(wander) < m:
-            raise SyntheticModelError("wander: an inconsistent rater needs one innovation per "
-                                      "5 Hz sample")
+            raise SyntheticModelError("wander: an inconsistent or borderline rater needs one "
+                                      "innovation per 5 Hz sample")
         own = _wander(p, np.array(wander[:m], dtype=float))
         rating = p.signal_fraction * model + (1.0 - p.signal_fraction) * own
-    return rating + p.offset + p.noise_sd * noise[:m]
+    return rating + p.offset + offset_shift + p.noise_sd * noise[:m]
 
 
 def knob_raw(p: PlantedParameters, rating: ArrayLike) -> np.ndarray:
@@ -498,6 +623,11 @@ class SyntheticTrial:
         blocks = -(-samples // BLOCK)
         self._noise = stream(*self._key, "noise").standard_normal(blocks)
         self._wander = stream(*self._key, "wander").standard_normal(blocks)
+        gain, shift = stream(*self._key, "drive").standard_normal(2)
+        self._modulation = drive_modulation(
+            planted, stream(*self._key, "event").standard_normal(blocks),
+            stream(*self._key, "drift").standard_normal(blocks), float(gain))
+        self._offset_shift = float(planted.trial_offset_sd * shift)
         self._omi = np.zeros((samples, len(CUE_CHANNELS)))
         self._sections = np.zeros(samples, dtype=np.int64)
         self._seen = 0
@@ -546,7 +676,8 @@ class SyntheticTrial:
         """Return the rating R at 5 Hz of what was seen so far [points]."""
         if self._seen == 0:
             return np.zeros(0)
-        return latent_rating(self.planted, self._omi[: self._seen], self._noise, self._wander)
+        return latent_rating(self.planted, self._omi[: self._seen], self._noise, self._wander,
+                             self._modulation, self._offset_shift)
 
     def posthoc(self) -> float:
         """Return the PR of the drive seen so far."""

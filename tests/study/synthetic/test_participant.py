@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from analysis.rating_model import RatedSeries, fit_rating_model
+from analysis.stats import cronbach_alpha, mean_interitem_correlation
 from mca_runtime.manoeuvres.catalogue import load_manoeuvre
 from ratings.scale import KnobCalibration
 from study.cli.participant import run_add
@@ -22,9 +23,12 @@ from study.synthetic.participant import (
     correlation,
     draw_demographics,
     draw_planted,
+    drive_modulation,
     knob_raw,
     latent_rating,
     load_population,
+    modulation_variance,
+    omi_channels,
     posthoc_rating,
     section_rating,
     stream,
@@ -32,6 +36,8 @@ from study.synthetic.participant import (
 from tests.study.session_helpers import TRAINING, create_study
 
 KNOB = KnobCalibration(0.0, 1023.0)
+STEADY = {"event_sd": 0.0, "drift_sd": 0.0, "trial_gain_sd": 0.0, "trial_offset_sd": 0.0}
+"""No drive-to-drive variation: the rating is eq. 6.1 plus white noise."""
 
 
 def _planted(participant: str = "P01", seed: int = 11, **changes) -> PlantedParameters:
@@ -71,7 +77,12 @@ def test_drop_outs_and_inconsistent_raters_occur_at_the_set_rates():
     assert abs(dropouts - 0.3) < 3 * np.sqrt(0.3 * 0.7 / 2000)
     assert abs(inconsistent - 0.2) < 3 * np.sqrt(0.2 * 0.8 / 2000)
     assert all(0.1 <= p.dropout_at <= 0.9 for p in drawn if p.dropout_at is not None)
-    assert all(p.signal_fraction == 1.0 for p in drawn if p.consistent)
+    assert all(p.signal_fraction == 1.0 for p in drawn if p.kind == "consistent")
+    borderline = np.mean([p.kind == "borderline" for p in drawn])
+    share = (1 - 0.2) * population.borderline_fraction
+    assert abs(borderline - share) < 3 * np.sqrt(share * (1 - share) / 2000)
+    low, high = population.borderline_signal_fraction
+    assert all(low <= p.signal_fraction <= high for p in drawn if p.kind == "borderline")
 
 
 def test_latent_rating_is_eq_6_1_with_gain_offset_and_noise():
@@ -96,7 +107,7 @@ def test_the_knob_quantises_to_its_resolution_and_stops_at_its_ends():
 
 
 def test_the_analysis_recovers_the_planted_weights_and_window():
-    p = _planted("P07", noise_sd=0.1, offset=0.4)
+    p = _planted("P07", noise_sd=0.1, offset=0.4, **STEADY)
     series = []
     for k, scale in enumerate((0.6, 0.75, 0.9)):   # ratings stay below the end stop 10
         omi = _drive_omi(scale, k)
@@ -117,8 +128,9 @@ def test_the_analysis_recovers_the_planted_weights_and_window():
 
 def test_consistent_raters_repeat_themselves_inconsistent_ones_do_not():
     omi = _drive_omi(0.5, 3)
-    consistent = _planted("P01", consistent=True, signal_fraction=1.0)
-    odd = _planted("P01", consistent=False, signal_fraction=0.1)
+    consistent = _planted("P01", consistent=True, kind="consistent", signal_fraction=1.0,
+                          **STEADY)
+    odd = _planted("P01", consistent=False, kind="inconsistent", signal_fraction=0.1, **STEADY)
     for planted, (low, high) in ((consistent, (0.8, 1.0)), (odd, (-1.0, 0.4))):
         first = SyntheticTrial(planted, 11, 3, 1, omi.shape[0])
         second = SyntheticTrial(planted, 11, 7, 1, omi.shape[0])
@@ -141,7 +153,7 @@ def test_posthoc_follows_the_peak_and_may_exceed_ten_section_ratings_stay_on_the
 
 
 def test_closed_loop_ratings_come_from_what_was_seen_so_far():
-    p = _planted(section={"mean_share": 1.0, "bias": 0.0, "sd": 0.0})
+    p = _planted(section={"mean_share": 1.0, "bias": 0.0, "sd": 0.0}, **STEADY)
     omi = _drive_omi(0.5, 4)[:2000]
     sections = np.repeat([1, 2], 1000)
     trial = SyntheticTrial(p, 11, 1, 1, omi.shape[0])
@@ -175,7 +187,7 @@ def test_a_broken_population_file_names_the_key(tmp_path):
     bad.write_text(text.replace("weights = [1.5, 2.0, 1.0, 10.0, 10.0, 8.0]", "weights = [1]"))
     with pytest.raises(SyntheticModelError, match="weights: expected 6 numbers >= 0"):
         load_population(bad)
-    with pytest.raises(SyntheticModelError, match="version: expected 1"):
+    with pytest.raises(SyntheticModelError, match="version: expected 2"):
         PlantedParameters.from_json({"version": 0})
 
 
@@ -196,3 +208,62 @@ def test_participant_add_synthetic_stores_planted_parameters_and_the_flag(tmp_pa
     with Study.open(folder) as study:
         person = study.participant("R01")
         assert not person.synthetic and person.planted is None
+
+
+def test_the_drive_modulation_has_mean_one_and_the_planted_log_variance():
+    p = _planted(event_sd=0.5, drift_sd=0.3, trial_gain_sd=0.2, event_time_s=4.0,
+                 drift_time_s=60.0)
+    rng = np.random.default_rng(2)
+    drives = np.array([drive_modulation(p, rng.standard_normal(1500),
+                                        rng.standard_normal(1500), rng.standard_normal())
+                       for _ in range(400)])
+    assert drives.mean() == pytest.approx(1.0, abs=0.03)
+    assert np.log(drives).std() == pytest.approx(np.sqrt(0.5**2 + 0.3**2 + 0.2**2), rel=0.05)
+    # the event process decorrelates over its correlation time (AR(1) at 5 Hz)
+    event = np.log(drive_modulation(dataclasses.replace(p, drift_sd=0.0, trial_gain_sd=0.0),
+                                    rng.standard_normal(200000), np.zeros(200000), 0.0))
+    lag = int(4.0 / 0.2)
+    assert np.corrcoef(event[:-lag], event[lag:])[0, 1] == pytest.approx(np.exp(-1), abs=0.02)
+    assert modulation_variance(0.5, 1.2) == pytest.approx(np.log((1.44 / 0.5 + 1) / 2.44))
+
+
+def _reliability(p, omi_by_condition, repetitions=3):
+    alphas, rs = [], []
+    for c, omi in enumerate(omi_by_condition):
+        items = np.array([block_means(p.calibration.ratings(
+            SyntheticTrial(p, 11, 10 * rep + c, 1, omi.shape[0]).rate_in_advance(omi)))
+            for rep in range(repetitions)]).T
+        alphas.append(cronbach_alpha(items))
+        rs.append(mean_interitem_correlation(items))
+    return np.mean(alphas), np.mean(rs)
+
+
+def _stand_in_omi() -> np.ndarray:
+    """OMI of the demo's MCA_BM stand-in (MCA_FILT, Table 8.3) on the course of Table 6.1."""
+    from mca_runtime.mca import make_mca, run_streaming
+    from mca_runtime.simulator.definition import load_simulator
+    from mca_runtime.simulator.kinematics import cues
+
+    sim, vehicle = load_simulator("dim"), load_manoeuvre("thesis-urban")
+    scalings = {"k_x": "0.2", **{k: "0.3" for k in ("k_y", "k_z", "k_phi", "k_theta", "k_psi")}}
+    cue = cues(sim, run_streaming(make_mca("filt", sim, scalings), vehicle).motion)
+    return omi_channels(vehicle.f, vehicle.omega, cue.f, cue.omega)
+
+
+@pytest.mark.slow
+def test_the_raters_reliability_is_calibrated_to_the_thesis():
+    """ch. 6.6.1: α mean 0.77, σ 0.06 of the consistent raters; a few borderline, a few out.
+
+    On the course and MCA the calibration used (the demo's); three "conditions" of one OMI.
+    """
+    omi = [_stand_in_omi()] * 3
+    drawn = [draw_planted(5, f"C{i:03d}", KNOB) for i in range(90)]
+    values = {p.participant: _reliability(p, omi) for p in drawn}
+    by_kind = {k: np.array([values[p.participant] for p in drawn if p.kind == k])
+               for k in ("consistent", "borderline", "inconsistent")}
+    alpha = by_kind["consistent"][:, 0]
+    assert 0.73 <= alpha.mean() <= 0.81 and 0.03 <= alpha.std() <= 0.09
+    assert np.all(by_kind["inconsistent"][:, 1] < 0.15)
+    border = by_kind["borderline"][:, 1]
+    assert border.size and 0.08 <= border.mean() <= 0.3
+    assert by_kind["consistent"][:, 1].min() > 0.3
