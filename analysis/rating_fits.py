@@ -12,6 +12,15 @@ fitting: exact NNLS for each N, grid search N = 1…N_max at 0.2 s):
   leave-one-participant-out validation (refit without each participant, rms on the one left
   out).
 
+Every fitted model's row carries its diagnostics (condition number, confounded channels, N
+at the grid edge, N identifiable; :class:`analysis.rating_model.FitDiagnostics`) and, for
+the models of several participants, participant-bootstrap intervals of the weights and N
+(``w_<channel>_ci_low/high``, ``N_ci_low/high``; :func:`analysis.rating_model.
+bootstrap_weights`): for ``RM_M,<condition>`` from the included participants' trials of
+that condition (in open loop every trial of a condition has the same OMI, so the fit on the
+mean course is the fit on its trials), for ``RM_M,pooled`` and ``RM_M,trials`` from all
+their trials.
+
 Scale: ratings in points of the 0-10 scale (weights in points per m/s² or rad/s, rms in
 points; ``rms_normalised`` = rms / 10 is the scale of Table 6.6, whose ratings were divided by
 the maximum rating 10). RM_C's published weights (Table 6.5) fit normalised ratings, so they
@@ -51,6 +60,7 @@ from analysis.rating_model import (
     RM_C,
     RatedSeries,
     RatingModel,
+    bootstrap_weights,
     cross_check,
     fit_rating_model,
     leave_one_participant_out,
@@ -193,12 +203,26 @@ def fit_study_models(data: StudyData, participants: Sequence[str], *,
                                              "t": course["t"], "rating": course["mean"]}))
         if not mean_data:
             continue
-        models = {}
+        rated = list(dict.fromkeys(data.cr.loc[data.cr["block"] == block, "participant"]))
+        every, _ = _trial_series(data, block, rated)
+        series = [s for s in every if s.participant in set(participants)]
+
+        def intervals(items: list[RatedSeries]) -> dict:
+            if len({s.participant for s in items}) < 2:
+                return {}
+            return bootstrap_weights(items, n_max=n_max, offset=offset).to_row()
+
+        models, extras = {}, {}
         for condition, item in mean_data.items():
-            models[condition] = fit_rating_model(item, n_max=n_max, offset=offset,
-                                                 name=f"RM_M,{condition}").model
-        models["pooled"] = fit_rating_model(list(mean_data.values()), n_max=n_max,
-                                            offset=offset, name="RM_M,pooled").model
+            fit = fit_rating_model(item, n_max=n_max, offset=offset, name=f"RM_M,{condition}")
+            models[condition] = fit.model
+            extras[condition] = {**fit.diagnostics.to_row(), **intervals(
+                [s for s in series if s.condition == condition])}
+        fit = fit_rating_model(list(mean_data.values()), n_max=n_max, offset=offset,
+                               name="RM_M,pooled")
+        models["pooled"] = fit.model
+        everyone = intervals(series)
+        extras["pooled"] = {**fit.diagnostics.to_row(), **everyone}
         models["RM_C"] = RM_C_POINTS
         check = cross_check(models, mean_data)
         relative = check.relative()
@@ -210,14 +234,12 @@ def fit_study_models(data: StudyData, participants: Sequence[str], *,
                 rows.append(_row(block, model.name, own, f"mean CR {condition}", model,
                                  float(check.rms.loc[key, condition]), item.rating.size, 1,
                                  mean_filled[condition], offset,
-                                 r_rm_percent=float(relative.loc[key, condition])))
+                                 r_rm_percent=float(relative.loc[key, condition]),
+                                 **extras.get(key, {})))
                 courses.append(pd.DataFrame({
                     "block": block, "condition": condition, "model": model.name,
                     "sample": np.arange(item.rating.size), "t": times[condition],
                     "rating": model.predict(item.omi)}))
-        rated = list(dict.fromkeys(data.cr.loc[data.cr["block"] == block, "participant"]))
-        every, _ = _trial_series(data, block, rated)
-        series = [s for s in every if s.participant in set(participants)]
         filled = sum(_filled(s.rating)[1] for s in series)
         by_person: dict[str, list[RatedSeries]] = {}
         for item in every:
@@ -227,7 +249,8 @@ def fit_study_models(data: StudyData, participants: Sequence[str], *,
             fit = fit_rating_model(items, n_max=n_max, offset=offset,
                                    name=f"RM_M,{participant}")
             rows.append(_row(block, fit.model.name, "participant", participant, fit.model,
-                             fit.rms, fit.n_samples, fit.n_series, 0, offset))
+                             fit.rms, fit.n_samples, fit.n_series, 0, offset,
+                             **fit.diagnostics.to_row()))
             if participant in planted:
                 w, n, c = planted_model(planted[participant])
                 planted_rows += _planted_rows(block, participant, w, n, c, fit.model, scale,
@@ -237,7 +260,8 @@ def fit_study_models(data: StudyData, participants: Sequence[str], *,
             bar.update()
         pooled = fit_rating_model(series, n_max=n_max, offset=offset, name="RM_M,trials")
         rows.append(_row(block, pooled.model.name, "trials", "all trials", pooled.model,
-                         pooled.rms, pooled.n_samples, pooled.n_series, filled, offset))
+                         pooled.rms, pooled.n_samples, pooled.n_series, filled, offset,
+                         **pooled.diagnostics.to_row(), **everyone))
         pooled_people = [p for p in by_person if p in participants]
         known = [planted_model(planted[p]) for p in pooled_people if p in planted]
         if known and len(known) == len(pooled_people):

@@ -24,12 +24,31 @@ Conventions (the thesis is silent):
   triangular QR factor of its regressors and ratings (at most 8 rows, the same least-squares
   problem), so grid search and leave-one-participant-out refits stay cheap at study scale
   (``benchmarks/bench_rating_model.py``).
+
+Diagnostics (the thesis reports none; settings in ``protocols/analysis/rating-model.toml``):
+
+* **too few samples**: a fit with fewer than ``per_parameter`` samples per parameter (6
+  weights, C if fitted, N if searched) is refused with an error;
+* **collinearity** (:class:`FitDiagnostics`): Belsley-Kuh-Welsch condition indices of the
+  regressors H|OMI| (and the constant for C) scaled to unit length; a condition index above
+  30 is a near-dependency, the channels with a variance-decomposition proportion above 0.5
+  on it are named as confounded (their split of the weight is arbitrary); channels without
+  any OMI are named as silent;
+* **grid edge**: N = N_max while the rms still falls from N_max − 1 (a larger N_max would
+  fit better); **round-off**: rms values within 10⁻⁹ of the rating's rms are equal, the
+  smallest such N is taken, and N is not identifiable when the whole curve is that flat (a
+  constant rating);
+* **confidence intervals** (:func:`bootstrap_weights`): participant bootstrap of the
+  weights and of N, percentile intervals.
 """
 
 from __future__ import annotations
 
+import functools
+import tomllib
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
+from pathlib import Path
 from typing import Literal
 
 import numpy as np
@@ -37,6 +56,7 @@ import pandas as pd
 from numpy.typing import ArrayLike
 from scipy import optimize, signal
 
+import protocols
 from analysis.exceptions import AnalysisInputError
 from mca_runtime.motion import CUE_CHANNELS
 from ratings.scale import RATING_SAMPLE_TIME
@@ -45,15 +65,20 @@ __all__ = [
     "DEFAULT_N_MAX",
     "RM_C",
     "CrossCheck",
+    "FitDiagnostics",
+    "FitSettings",
     "LeaveOneOut",
     "LeaveOneOutFold",
     "RatedSeries",
     "RatingModel",
     "RatingModelFit",
+    "WeightIntervals",
+    "bootstrap_weights",
     "cross_check",
     "fit_rating_model",
     "fit_weights",
     "leave_one_participant_out",
+    "load_fit_settings",
     "moving_average",
     "relative_deviation_rm",
 ]
@@ -63,6 +88,62 @@ DEFAULT_N_MAX = 10
 
 Offset = Literal["zero", "free", "nonnegative"]
 _OFFSETS = ("zero", "free", "nonnegative")
+SETTINGS_FILE = "rating-model.toml"
+
+
+@dataclass(frozen=True)
+class FitSettings:
+    """Settings of the fit diagnostics (``protocols/analysis/rating-model.toml``)."""
+
+    samples_per_parameter: int
+    """Fewest 5 Hz samples per fitted parameter."""
+    condition_index: float
+    """Condition index above which a near-dependency is flagged (30)."""
+    variance_proportion: float
+    """Variance-decomposition proportion that names a regressor as involved (0.5)."""
+    rms_tolerance: float
+    """Relative rms difference treated as round-off in the grid search (1e-9)."""
+    replicates: int
+    """Participant-bootstrap replicates."""
+    confidence: float
+    """Level of the bootstrap intervals (0.95)."""
+    seed: int
+    """Seed of the bootstrap."""
+
+
+@functools.cache
+def load_fit_settings(path: str | Path | None = None) -> FitSettings:
+    """Read the fit settings (default: the shipped ``rating-model.toml``).
+
+    Raises
+    ------
+    AnalysisInputError
+        A missing or malformed value, naming the file and key.
+    """
+    file = Path(path) if path is not None else protocols.data_path("analysis", SETTINGS_FILE)
+    try:
+        data = tomllib.loads(file.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as error:
+        raise AnalysisInputError(f"{file}: cannot read the rating-model settings: {error}") \
+            from None
+
+    def value(table: str, key: str, kind: type, low: float, high: float = np.inf):
+        found = data.get(table, {}).get(key)
+        if (not isinstance(found, kind) or isinstance(found, bool)
+                or not low <= float(found) <= high):
+            raise AnalysisInputError(f"{file}: [{table}] {key}: expected a {kind.__name__} in "
+                                     f"[{low:g}, {high:g}], found {found!r}")
+        return found
+
+    return FitSettings(
+        samples_per_parameter=value("samples", "per_parameter", int, 1),
+        condition_index=float(value("collinearity", "condition_index", float, 1.0)),
+        variance_proportion=float(value("collinearity", "variance_proportion", float, 0, 1)),
+        rms_tolerance=float(value("grid", "rms_tolerance", float, 0.0, 1e-3)),
+        replicates=value("bootstrap", "replicates", int, 10),
+        confidence=float(value("bootstrap", "confidence", float, 0.5, 0.999)),
+        seed=value("bootstrap", "seed", int, 0),
+    )
 
 
 def _finite(value: np.ndarray, name: str, label: str) -> np.ndarray:
@@ -198,6 +279,53 @@ RM_C = RatingModel(
 
 
 @dataclass(frozen=True)
+class FitDiagnostics:
+    """What limits a fit (module docstring): collinearity, silent channels, the grid of N.
+
+    Attributes
+    ----------
+    condition_number : float
+        Largest Belsley condition index of the scaled regressors (inf when singular).
+    confounded : tuple of tuple of str
+        Per near-dependency (condition index above the limit), the regressors involved
+        (channels, and ``C`` for the offset's constant).
+    silent : tuple of str
+        Channels without any OMI in the data (their weight is not identifiable).
+    n_at_edge : bool
+        N = N_max while the rms still falls.
+    n_identifiable : bool
+        False when the rms does not depend on N beyond round-off.
+    """
+
+    condition_number: float
+    confounded: tuple[tuple[str, ...], ...]
+    silent: tuple[str, ...]
+    n_at_edge: bool
+    n_identifiable: bool
+
+    @property
+    def notes(self) -> str:
+        """The warnings in words ("" when there are none)."""
+        notes = [f"collinear: {' ~ '.join(group)} confounded (condition index "
+                 f"{self.condition_number:.3g}); their split of the weight is arbitrary"
+                 for group in self.confounded]
+        if self.silent:
+            notes.append(f"no OMI in {', '.join(self.silent)}: weight not identifiable")
+        if self.n_at_edge:
+            notes.append("N at the edge of the grid (N = N_max) while the rms still falls")
+        if not self.n_identifiable:
+            notes.append("N not identifiable: the rms does not depend on N (round-off)")
+        return "; ".join(notes)
+
+    def to_row(self) -> dict[str, object]:
+        """Columns ``condition_number, confounded, n_at_edge, n_identifiable, diagnostics``."""
+        return {"condition_number": self.condition_number,
+                "confounded": "; ".join(" ~ ".join(g) for g in self.confounded),
+                "n_at_edge": self.n_at_edge, "n_identifiable": self.n_identifiable,
+                "diagnostics": self.notes}
+
+
+@dataclass(frozen=True)
 class RatingModelFit:
     """A fitted model with its goodness of fit.
 
@@ -211,6 +339,8 @@ class RatingModelFit:
     offset_mode : {"zero", "free", "nonnegative"}
     rms_by_window : tuple of float
         Rms of the best fit for N = 1, 2, … (the grid search; one entry for a fixed N).
+    diagnostics : FitDiagnostics or None
+        Collinearity and grid warnings (None inside bootstrap and leave-one-out refits).
     """
 
     model: RatingModel
@@ -219,11 +349,13 @@ class RatingModelFit:
     n_series: int
     offset_mode: str
     rms_by_window: tuple[float, ...]
+    diagnostics: FitDiagnostics | None = None
 
     def to_row(self) -> dict[str, object]:
         """One row for ``rating_model.csv``: parameters, rms of the fit and sample counts."""
+        extra = self.diagnostics.to_row() if self.diagnostics is not None else {}
         return {**self.model.to_row(), "offset_mode": self.offset_mode, "rms_fit": self.rms,
-                "n_samples": self.n_samples, "n_series": self.n_series}
+                "n_samples": self.n_samples, "n_series": self.n_series, **extra}
 
 
 def _series_list(series: RatedSeries | Sequence[RatedSeries]) -> list[RatedSeries]:
@@ -252,13 +384,18 @@ def _factors(items: list[RatedSeries], window: int, offset: Offset) -> list[np.n
 
 
 def _solve(factors: list[np.ndarray], offset: Offset) -> tuple[np.ndarray, float, float]:
-    """Exact bounded least squares on stacked factors: w ≥ 0, C per ``offset``; and SSR."""
+    """Exact bounded least squares on stacked factors: w ≥ 0, C per ``offset``; and SSR.
+
+    A free C is eliminated exactly: the QR factor of ``[1 X y]`` (constant column first)
+    leaves, below its first row, the problem in w alone (NNLS); C follows from the first
+    row. The same optimum as a bounded solver, without one.
+    """
     R = np.vstack(factors)
     A, b = R[:, :-1], R[:, -1]
     if offset == "free":
-        lower = np.r_[np.zeros(len(CUE_CHANNELS)), -np.inf]
-        x = optimize.lsq_linear(A, b, bounds=(lower, np.inf), method="bvls", tol=1e-12).x
-        x[:-1] = np.maximum(x[:-1], 0.0)  # guard against a round-off -1e-17
+        q = np.linalg.qr(np.column_stack([A[:, -1], A[:, :-1], b]), mode="r")
+        w, _ = optimize.nnls(q[1:, 1:-1], q[1:, -1])
+        x = np.r_[w, (q[0, -1] - q[0, 1:-1] @ w) / q[0, 0]]
     else:
         x, _ = optimize.nnls(A, b)
     ssr = float(np.sum((A @ x - b) ** 2))
@@ -280,13 +417,70 @@ def _grid_fit(
     offset: Offset,
     name: str,
 ) -> RatingModelFit:
-    """Best fit over the windows (ties: the first); rms over the pooled samples."""
+    """Best fit over the windows; rms over the pooled samples.
+
+    Ties within round-off (module docstring) go to the smallest N.
+    """
     solutions = [_solve(f, offset) for f in factors_by_window]
     curve = tuple(float(np.sqrt(ssr / n_samples)) for _, _, ssr in solutions)
-    best = int(np.argmin(curve))
+    best = int(np.flatnonzero(np.asarray(curve) <= min(curve) + _tolerance(
+        factors_by_window[0], n_samples))[0])
     w, c, _ = solutions[best]
     model = RatingModel(tuple(w), windows[best], c, name)
     return RatingModelFit(model, curve[best], n_samples, n_series, offset, curve)
+
+
+def _tolerance(factors: list[np.ndarray], n_samples: int) -> float:
+    """Round-off level of the rms: the tolerance share of the rating's rms."""
+    rating_rms = float(np.sqrt(sum(float(np.sum(f[:, -1] ** 2)) for f in factors) / n_samples))
+    return load_fit_settings().rms_tolerance * max(rating_rms, np.finfo(float).tiny)
+
+
+def _diagnose(fit: RatingModelFit, factors: list[np.ndarray], offset: Offset,
+              tolerance: float) -> RatingModelFit:
+    """Attach :class:`FitDiagnostics` computed from the factors of the chosen N."""
+    settings = load_fit_settings()
+    design = np.vstack(factors)[:, :-1]           # RᵀR = XᵀX: the same singular values
+    names = [*CUE_CHANNELS, *(["C"] if offset != "zero" else [])]
+    norms = np.sqrt(np.sum(design**2, axis=0))
+    silent = tuple(n for n, v in zip(names, norms, strict=True) if v == 0.0 and n != "C")
+    used = norms > 0.0
+    kept = [n for n, u in zip(names, used, strict=True) if u]
+    _, singular, vt = np.linalg.svd(design[:, used] / norms[used], full_matrices=False)
+    floor = singular.max() * np.finfo(float).eps
+    singular = np.maximum(singular, floor)
+    index = singular.max() / singular
+    phi = (vt.T / singular) ** 2                  # rows: regressors, columns: dimensions
+    proportion = phi / phi.sum(axis=1, keepdims=True)
+    confounded = []
+    for k in np.flatnonzero(index > settings.condition_index):
+        group = tuple(kept[j] for j in np.flatnonzero(proportion[:, k]
+                                                         > settings.variance_proportion))
+        if len(group) >= 2:
+            confounded.append(group)
+    condition = float(index.max()) if singular.min() > floor else float("inf")
+    curve = np.asarray(fit.rms_by_window)
+    at_edge = (curve.size > 1 and fit.model.window == curve.size
+               and curve[-1] < curve[-2] - tolerance)
+    flat = curve.size > 1 and float(curve.max() - curve.min()) <= tolerance
+    return replace(fit, diagnostics=FitDiagnostics(condition, tuple(confounded), silent,
+                                                   bool(at_edge), not flat))
+
+
+def _square_root(gram: np.ndarray) -> np.ndarray:
+    """Return a factor T with TᵀT = ``gram`` (symmetric, positive semi-definite)."""
+    eigenvalues, vectors = np.linalg.eigh(gram)
+    return np.sqrt(np.clip(eigenvalues, 0.0, None))[:, np.newaxis] * vectors.T
+
+
+def _check_samples(n_samples: int, offset: Offset, grid: bool, name: str) -> None:
+    parameters = len(CUE_CHANNELS) + (offset != "zero") + grid
+    need = load_fit_settings().samples_per_parameter * parameters
+    if n_samples < need:
+        raise AnalysisInputError(
+            f"{name}: {n_samples} samples for {parameters} parameters (6 weights"
+            f"{', C' if offset != 'zero' else ''}{', N' if grid else ''}); a fit needs at "
+            f"least {need} ({SETTINGS_FILE} [samples] per_parameter)")
 
 
 def fit_weights(
@@ -312,8 +506,10 @@ def fit_weights(
     _check_offset(offset)
     items = _series_list(series)
     n_samples = sum(s.rating.size for s in items)
-    return _grid_fit([_factors(items, window, offset)], [window], n_samples, len(items),
-                     offset, name)
+    _check_samples(n_samples, offset, False, name)
+    factors = _factors(items, window, offset)
+    fit = _grid_fit([factors], [window], n_samples, len(items), offset, name)
+    return _diagnose(fit, factors, offset, _tolerance(factors, n_samples))
 
 
 def fit_rating_model(
@@ -325,14 +521,102 @@ def fit_rating_model(
 ) -> RatingModelFit:
     """Fit RM_M: the exact weights for every N = 1…n_max, keep the N of least rms (ch. 6.4.4).
 
-    Ties go to the smaller N. ``rms_by_window[N - 1]`` is the rms for each N.
+    Ties within round-off go to the smaller N. ``rms_by_window[N - 1]`` is the rms for each
+    N; ``diagnostics`` holds the warnings of the module docstring.
+
+    Raises
+    ------
+    AnalysisInputError
+        Too few samples for the parameters, or bad arguments.
     """
     _check_offset(offset)
     windows = _windows(n_max)
     items = _series_list(series)
     n_samples = sum(s.rating.size for s in items)
+    _check_samples(n_samples, offset, len(windows) > 1, name)
     factors = [_factors(items, n, offset) for n in windows]
-    return _grid_fit(factors, windows, n_samples, len(items), offset, name)
+    fit = _grid_fit(factors, windows, n_samples, len(items), offset, name)
+    return _diagnose(fit, factors[fit.model.window - 1], offset,
+                     _tolerance(factors[0], n_samples))
+
+
+@dataclass(frozen=True)
+class WeightIntervals:
+    """Participant-bootstrap percentile intervals of the weights and of N.
+
+    Attributes
+    ----------
+    low, high : tuple of 6 float
+        Interval ends per channel, order :data:`CUE_CHANNELS`.
+    window_low, window_high : int
+        Interval of N.
+    replicates, participants : int
+    confidence : float
+    """
+
+    low: tuple[float, ...]
+    high: tuple[float, ...]
+    window_low: int
+    window_high: int
+    replicates: int
+    participants: int
+    confidence: float
+
+    def to_row(self) -> dict[str, object]:
+        """Columns ``w_<channel>_ci_low``, ``w_<channel>_ci_high``, ``N_ci_low/high``."""
+        row: dict[str, object] = {}
+        for channel, lo, hi in zip(CUE_CHANNELS, self.low, self.high, strict=True):
+            row[f"w_{channel}_ci_low"], row[f"w_{channel}_ci_high"] = lo, hi
+        return {**row, "N_ci_low": self.window_low, "N_ci_high": self.window_high,
+                "ci_replicates": self.replicates, "ci_confidence": self.confidence}
+
+
+def bootstrap_weights(
+    series: Sequence[RatedSeries],
+    *,
+    n_max: int = DEFAULT_N_MAX,
+    offset: Offset = "zero",
+    settings: FitSettings | None = None,
+) -> WeightIntervals:
+    """Participant bootstrap of :func:`fit_rating_model`: intervals of the weights and N.
+
+    Each replicate draws the participants (:attr:`RatedSeries.participant`) with replacement
+    and refits all their series, N by the grid search each time; the intervals are the
+    percentiles of the replicates (``settings.confidence``, default from the data file).
+
+    Raises
+    ------
+    AnalysisInputError
+        Fewer than 2 participants.
+    """
+    settings = settings or load_fit_settings()
+    _check_offset(offset)
+    windows = _windows(n_max)
+    items = _series_list(series)
+    people = list(dict.fromkeys(s.participant for s in items))
+    if len(people) < 2:
+        raise AnalysisInputError(f"series: a participant bootstrap needs ≥ 2 participants, "
+                                 f"got {people}")
+    member = np.array([[s.participant == p for s in items] for p in people], dtype=float)
+    sizes = np.array([s.rating.size for s in items], dtype=float)
+    # a replicate's problem is the sum of its series' Gram matrices TᵀT (each series as
+    # often as its participant was drawn): one k × k square root per N, not a stacked solve
+    grams = [np.stack([f.T @ f for f in _factors(items, n, offset)]) for n in windows]
+    rng = np.random.default_rng(settings.seed)
+    weights, chosen = [], []
+    for _ in range(settings.replicates):
+        counts = np.bincount(rng.choice(len(people), len(people)), minlength=len(people))
+        per_series = counts @ member
+        factors = [[_square_root(np.tensordot(per_series, g, 1))] for g in grams]
+        fit = _grid_fit(factors, windows, float(per_series @ sizes), int(per_series.sum()),
+                        offset, "")
+        weights.append(fit.model.weights)
+        chosen.append(fit.model.window)
+    tail = (1.0 - settings.confidence) / 2.0
+    low, high = np.quantile(np.asarray(weights), [tail, 1.0 - tail], axis=0)
+    n_low, n_high = np.quantile(chosen, [tail, 1.0 - tail], method="nearest")
+    return WeightIntervals(tuple(map(float, low)), tuple(map(float, high)), int(n_low),
+                           int(n_high), settings.replicates, len(people), settings.confidence)
 
 
 def _windows(n_max: int) -> list[int]:

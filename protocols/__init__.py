@@ -10,7 +10,7 @@ from pathlib import Path
 
 __all__ = ["data_path", "list_names"]
 
-KINDS = ("simulators", "manoeuvres", "studies", "mca", "synthetic")
+KINDS = ("simulators", "manoeuvres", "studies", "mca", "synthetic", "analysis")
 
 
 def data_path(kind: str, name: str) -> Path:

@@ -1,3 +1,4 @@
+import dataclasses
 import itertools
 
 import numpy as np
@@ -11,10 +12,12 @@ from analysis.rating_model import (
     CrossCheck,
     RatedSeries,
     RatingModel,
+    bootstrap_weights,
     cross_check,
     fit_rating_model,
     fit_weights,
     leave_one_participant_out,
+    load_fit_settings,
     moving_average,
     relative_deviation_rm,
 )
@@ -217,3 +220,83 @@ def test_bad_inputs_give_clear_errors():
         fit_rating_model(data, n_max=0)
     with pytest.raises(AnalysisInputError, match="expected one RatedSeries or a non-empty"):
         fit_rating_model([])
+
+
+# ---------------------------------------------------------------- diagnostics (issue 19, case 5)
+
+
+def test_collinear_channels_are_flagged_and_named():
+    rng = np.random.default_rng(11)
+    omi = synthetic_omi(rng)
+    omi[:, 1] = 2.0 * omi[:, 0]                                      # f_y = 2 f_x
+    rating = ma_reference(np.abs(omi) @ W_TRUE, N_TRUE) + 0.05 * rng.normal(size=omi.shape[0])
+    fit = fit_rating_model(RatedSeries(omi, rating), offset="free")
+    assert fit.diagnostics.confounded == (("f_x", "f_y"),)
+    assert fit.diagnostics.condition_number > 1e6
+    assert "collinear: f_x ~ f_y confounded" in fit.diagnostics.notes
+    clean = fit_rating_model(planted(np.random.default_rng(12), "P0"))
+    assert clean.diagnostics.confounded == () and clean.diagnostics.notes == ""
+    assert 1.0 <= clean.diagnostics.condition_number < 30
+
+
+def test_a_channel_without_omi_is_named_silent():
+    rng = np.random.default_rng(13)
+    omi = synthetic_omi(rng)
+    omi[:, 4] = 0.0
+    fit = fit_rating_model(RatedSeries(omi, ma_reference(np.abs(omi) @ W_TRUE, N_TRUE)))
+    assert fit.diagnostics.silent == ("omega_y",)
+    assert "no OMI in omega_y" in fit.diagnostics.notes
+
+
+def test_n_at_the_edge_of_the_grid_is_flagged():
+    rng = np.random.default_rng(14)
+    data = [planted(rng, f"P{i}", n=14) for i in range(2)]
+    fit = fit_rating_model(data, n_max=10)
+    assert fit.model.window == 10 and fit.rms_by_window[-1] < fit.rms_by_window[-2]
+    assert fit.diagnostics.n_at_edge and "N at the edge of the grid" in fit.diagnostics.notes
+    inside = fit_rating_model(data, n_max=20)
+    assert inside.model.window == 14 and not inside.diagnostics.n_at_edge
+
+
+def test_too_few_samples_are_refused():
+    omi = synthetic_omi(np.random.default_rng(15), m=3)
+    with pytest.raises(AnalysisInputError, match=r"3 samples for 8 parameters .*at least 80"):
+        fit_rating_model(RatedSeries(omi, np.array([1.0, 2.0, 1.5])), offset="free")
+    with pytest.raises(AnalysisInputError, match=r"3 samples for 6 parameters"):
+        fit_weights(RatedSeries(omi, np.array([1.0, 2.0, 1.5])), 2)
+
+
+def test_a_constant_rating_takes_the_smallest_n_and_says_n_is_not_identifiable():
+    omi = synthetic_omi(np.random.default_rng(16))
+    fit = fit_rating_model(RatedSeries(omi, np.full(omi.shape[0], 3.0)), offset="free")
+    assert fit.model.window == 1 and fit.model.offset == pytest.approx(3.0)
+    assert np.allclose(fit.model.weights, 0.0, atol=1e-9)
+    assert not fit.diagnostics.n_identifiable
+    assert "N not identifiable" in fit.diagnostics.notes
+
+
+def test_participant_bootstrap_is_refitting_resampled_participants():
+    rng = np.random.default_rng(17)
+    data = [planted(rng, f"P{i}", condition=c, noise=0.3, c=0.2)
+            for i in range(8) for c in ("A", "B")]
+    settings = dataclasses.replace(load_fit_settings(), replicates=30)
+    ci = bootstrap_weights(data, offset="free", settings=settings)
+    # independent reference: draw the participants the same way, refit each sample whole
+    draws = np.random.default_rng(settings.seed)
+    people = [f"P{i}" for i in range(8)]
+    refits = []
+    for _ in range(settings.replicates):
+        picked = [people[k] for k in draws.choice(8, 8)]
+        refits.append(fit_rating_model([s for p in picked for s in data if s.participant == p],
+                                       offset="free").model)
+    weights = np.array([m.weights for m in refits])
+    np.testing.assert_allclose(ci.low, np.quantile(weights, 0.025, axis=0), atol=1e-9)
+    np.testing.assert_allclose(ci.high, np.quantile(weights, 0.975, axis=0), atol=1e-9)
+    assert ci.participants == 8 and ci.replicates == 30
+    fit = fit_rating_model(data, offset="free")
+    assert np.all(np.array(ci.low) <= np.array(fit.model.weights) + 1e-9)
+    assert np.all(np.array(fit.model.weights) <= np.array(ci.high) + 1e-9)
+    assert ci.window_low <= N_TRUE <= ci.window_high
+    assert bootstrap_weights(data, offset="free", settings=settings) == ci     # seeded
+    with pytest.raises(AnalysisInputError, match="needs ≥ 2 participants"):
+        bootstrap_weights(data[:2], settings=settings)
