@@ -15,7 +15,16 @@ significant omnibus test. Each row keeps the assumption checks that selected its
   section.
 * **Consistency** (``consistency_tests.csv``): per condition, its repetitions compared with
   each other (participants × repetitions; Tables 6.4, 7.4 per section, the PR per trial in
-  ch. 6.6.2, 7.5.2, 8.7.1); no significant difference = consistent rating.
+  ch. 6.6.2, 7.5.2, 8.7.1); no significant difference = consistent rating. With three or
+  more repetitions the overall PR and CR are also tested without the first repetition
+  (``kind`` ``subset``): ch. 6.6.2 found the four PR of MCA_OPT inconsistent
+  (F(3, 84) = 4.33) and "the last three ratings ... do not change significantly"
+  (F(2, 56) = 0.361), a learning effect of the first drive.
+* **Family-wise correction**: the per-section tests of a block are a family (one test per
+  section): ``p_family`` is Holm's adjustment of the omnibus p over the block's sections
+  for one measure (between conditions), or over the sections of one condition
+  (consistency), named in ``family``; ``p`` stays the uncorrected value of each test, as
+  the thesis' tables give it.
 * **Descriptives** (``descriptives.csv``): μ, σ, σ* (eq. 6.4-6.6) of the participant values
   per condition, overall and per repetition.
 * **SPR** (``spr_summary.csv``): median, 25th/75th percentile, minimum and maximum of the
@@ -52,7 +61,7 @@ TEST_COLUMNS = (
     "test", "statistic_name", "statistic", "df", "df1", "df2", "p", "p_method",
     "effect_size_name", "effect_size", "n", "normality_p", "sphericity_w", "sphericity_p",
     "epsilon_gg", "epsilon_hf", "p_gg", "p_exact", "p_normal", "p_holm", "reject", "excluded",
-    "reason", "posthoc",
+    "reason", "posthoc", "p_family", "family",
 )
 """Columns of overall_tests.csv, section_tests.csv and consistency_tests.csv."""
 
@@ -115,6 +124,39 @@ def _frame(rows: list[dict]) -> pd.DataFrame:
     return frame[list(TEST_COLUMNS)]
 
 
+def _family_corrected(frame: pd.DataFrame, by: list[str], what: str) -> pd.DataFrame:
+    """Holm-adjust the omnibus p of the per-section tests within each family (``by``)."""
+    from statsmodels.stats.multitest import multipletests
+
+    frame = frame.copy()
+    omnibus = (frame["kind"] == "omnibus") & frame["section"].notna()
+    tested = omnibus & pd.to_numeric(frame["p"], errors="coerce").notna()
+    family = frame["measure"].str.replace(r" section \d+$", "", regex=True)
+    keys = [frame[c].astype(str) for c in by] + [family]
+    for _, index in frame[tested].groupby([k[tested] for k in keys]).groups.items():
+        p = frame.loc[index, "p"].astype(float).to_numpy()
+        frame.loc[index, "p_family"] = multipletests(p, method="holm")[1]
+        first = frame.loc[index[0]]
+        frame.loc[index, "family"] = (f"Holm over the {len(index)} sections tested for "
+                                      f"{family[index[0]]} {what(first)}")
+    return frame
+
+
+def _consistency_rows(reps: pd.DataFrame, measure: str, labels: dict, codes: dict[str, str],
+                      alpha: float) -> list[dict]:
+    """All repetitions compared, and with three or more, the subset without the first."""
+    rows = test_rows(reps, measure, labels, codes, alpha)
+    if reps.shape[1] >= 3:
+        later = reps.iloc[:, 1:]
+        subset = test_rows(later, measure, labels, codes, alpha)
+        for row in subset:
+            row["kind"] = "subset" if row["kind"] == "omnibus" else "subset post-hoc"
+            row["reason"] = (f"repetitions {later.columns[0]}-{later.columns[-1]} (without the "
+                             f"first, ch. 6.6.2): {row.get('reason', '')}")
+        rows += subset
+    return rows
+
+
 def _describe_rows(values: pd.Series, labels: dict) -> dict:
     finite = values.dropna().to_numpy(dtype=float)
     if not finite.size:
@@ -155,7 +197,8 @@ def condition_tests(data: StudyData, participants: Sequence[str],
             descriptives += _descriptives(pr, "pr", "PR", block.name, conditions, participants)
             for c in conditions:
                 reps = repetition_matrix(pr, "pr", c, participants)
-                consistency += test_rows(reps, "PR", {**base, "condition": c}, codes, alpha)
+                consistency += _consistency_rows(reps, "PR", {**base, "condition": c}, codes,
+                                                 alpha)
         if "CR" in block.ratings:
             whole = trial_values(cr)
             overall += test_rows(condition_matrix(whole, "mean", conditions, participants),
@@ -164,7 +207,8 @@ def condition_tests(data: StudyData, participants: Sequence[str],
                                           participants)
             for c in conditions:
                 reps = repetition_matrix(whole, "mean", c, participants)
-                consistency += test_rows(reps, "CR", {**base, "condition": c}, codes, alpha)
+                consistency += _consistency_rows(reps, "CR", {**base, "condition": c}, codes,
+                                                 alpha)
             by_section = section_values(cr)
             for section in sorted(s for s in cr["section"].unique() if s > 0):
                 name = data.section_name(block.name, section)
@@ -195,9 +239,13 @@ def condition_tests(data: StudyData, participants: Sequence[str],
                                      **_quartiles(values.to_numpy(dtype=float))})
                     means.append(_describe_rows(matrix[c], {**labels, "measure": "SPR",
                                                             "condition": c, "code": codes[c]}))
+    sections = _family_corrected(_frame(sections), ["block"],
+                                 lambda row: f"in block {row['block']}")
+    consistency = _family_corrected(_frame(consistency), ["block", "condition"],
+                                    lambda row: f"of {row['condition']} in block {row['block']}")
     return ConditionTests(
-        overall=_frame(overall), sections=_frame(sections),
-        section_means=pd.DataFrame(means), consistency=_frame(consistency),
+        overall=_frame(overall), sections=sections,
+        section_means=pd.DataFrame(means), consistency=consistency,
         descriptives=pd.DataFrame(descriptives),
         spr_summary=pd.DataFrame(spr_rows, columns=["block", "section", "section_name",
                                                     "condition", "code", "n", "median", "q25",

@@ -294,3 +294,31 @@ def test_a_study_without_included_participants_says_so_in_every_table(planted_da
                                    "participants is included").all()
     assert analysis.validity["note"].str.startswith("no participant").all()
     assert analysis.omi_pmi.empty and analysis.fits.table.empty
+
+
+def test_the_subset_test_of_chapter_6_6_2_leaves_the_first_repetition_out(planted_data,
+                                                                           planted_analysis):
+    from analysis._measures import repetition_matrix
+    from analysis.stats import compare_conditions
+
+    consistency = planted_analysis.tests.consistency
+    subset = consistency[(consistency["kind"] == "subset") & (consistency["measure"] == "PR")]
+    assert set(subset["condition"]) == set(OPEN) and (subset["conditions"] == "r2 vs r3").all()
+    pr = planted_data.pr[planted_data.pr["block"] == "main"]
+    for row in subset.itertuples():
+        reps = repetition_matrix(pr, "pr", row.condition, list(planted_analysis.included))
+        expected = compare_conditions(reps[["r2", "r3"]], nan_policy="omit").omnibus
+        assert row.p == pytest.approx(expected.p) and row.test == expected.test
+        assert "without the first, ch. 6.6.2" in row.reason
+
+
+def test_per_section_p_values_carry_a_holm_correction_over_the_sections(planted_analysis):
+    from statsmodels.stats.multitest import multipletests
+
+    sections = planted_analysis.tests.sections
+    cr = sections[(sections["kind"] == "omnibus") & sections["measure"].str.startswith("CR ")]
+    assert len(cr) == 10
+    expected = multipletests(cr["p"].astype(float), method="holm")[1]
+    np.testing.assert_allclose(cr["p_family"].astype(float), expected)
+    assert (cr["family"] == "Holm over the 10 sections tested for CR in block main").all()
+    assert (cr["p_family"].astype(float) >= cr["p"].astype(float)).all()
