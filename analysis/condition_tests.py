@@ -59,9 +59,10 @@ __all__ = ["TEST_COLUMNS", "ConditionTests", "condition_tests", "test_rows"]
 TEST_COLUMNS = (
     "block", "measure", "section", "section_name", "condition", "kind", "conditions", "codes",
     "test", "statistic_name", "statistic", "df", "df1", "df2", "p", "p_method",
-    "effect_size_name", "effect_size", "n", "normality_p", "sphericity_w", "sphericity_p",
-    "epsilon_gg", "epsilon_hf", "p_gg", "p_exact", "p_normal", "p_holm", "reject", "excluded",
-    "reason", "posthoc", "p_family", "family",
+    "effect_size_name", "effect_size", "effect_size_ci_low", "effect_size_ci_high", "n",
+    "normality_p", "sphericity_w", "sphericity_p", "epsilon_gg", "epsilon_hf", "p_gg",
+    "anova_F", "anova_df1", "anova_df2", "p_exact", "p_normal", "p_holm", "reject",
+    "p_family", "family", "result", "excluded", "reason", "posthoc",
 )
 """Columns of overall_tests.csv, section_tests.csv and consistency_tests.csv."""
 

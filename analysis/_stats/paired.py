@@ -42,6 +42,7 @@ import pandas as pd
 from numpy.typing import ArrayLike
 from scipy import stats
 
+from analysis._stats.effect_sizes import dz_interval, rank_biserial_interval
 from analysis._stats.inputs import Table, as_pair
 from analysis._stats.results import (
     TEST_PAIRED_T,
@@ -184,7 +185,7 @@ def _t_result(table: Table, d: np.ndarray, reason: str, normality_p: float | Non
         df=float(res.df), p=float(res.pvalue), p_method="t distribution",
         effect_size_name="Cohen's d_z", effect_size=_cohens_dz(d), n=d.size,
         conditions=table.columns, reason=reason, normality_p=normality_p,
-        excluded=table.excluded,
+        excluded=table.excluded, effect_size_ci=dz_interval(_cohens_dz(d), d.size),
     )
 
 
@@ -228,6 +229,8 @@ def _wilcoxon_result(table: Table, d: np.ndarray, reason: str, normality_p: floa
         conditions=table.columns, reason=f"{reason}; {which}", normality_p=normality_p,
         p_exact=p_exact, p_normal=p_normal, signed_rank=w_plus, n_nonzero=n_nonzero,
         excluded=table.excluded,
+        effect_size_ci=rank_biserial_interval((w_plus - w_minus) / (w_plus + w_minus),
+                                              n_nonzero),
     )
 
 

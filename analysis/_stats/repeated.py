@@ -40,6 +40,7 @@ import pandas as pd
 from numpy.typing import ArrayLike
 from scipy import stats
 
+from analysis._stats.effect_sizes import kendall_w_interval, partial_eta_interval
 from analysis._stats.inputs import Table, as_table
 from analysis._stats.paired import paired_test
 from analysis._stats.results import (
@@ -117,7 +118,7 @@ def _rm_anova(table: Table, sphericity: SphericityResult | None, reason: str):
         sphericity_w=None if sphericity is None else sphericity.W,
         sphericity_p=None if sphericity is None else sphericity.p,
         epsilon_gg=gg, epsilon_hf=hf, p_gg=float(stats.f.sf(f, gg * df1, gg * df2)),
-        excluded=table.excluded,
+        excluded=table.excluded, effect_size_ci=partial_eta_interval(f, df1, df2),
     )
 
 
@@ -144,6 +145,7 @@ def _friedman(table: Table, reason: str) -> HypothesisTestResult:
         p=float(res.pvalue), p_method="chi-square approximation (tie-corrected)",
         effect_size_name="Kendall's W", effect_size=chi2 / (n * (k - 1)), n=n,
         conditions=table.columns, reason=reason, excluded=table.excluded,
+        effect_size_ci=kendall_w_interval(values),
     )
 
 
@@ -210,7 +212,8 @@ def _omnibus(table: Table, alpha: float) -> HypothesisTestResult:
     return dataclasses.replace(
         _friedman(table, reason), sphericity_w=anova.sphericity_w,
         sphericity_p=anova.sphericity_p, epsilon_gg=anova.epsilon_gg,
-        epsilon_hf=anova.epsilon_hf, p_gg=anova.p_gg,
+        epsilon_hf=anova.epsilon_hf, p_gg=anova.p_gg, anova_f=anova.statistic,
+        anova_df=anova.df,
     )
 
 

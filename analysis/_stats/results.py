@@ -21,6 +21,7 @@ __all__ = [
     "HypothesisTestResult",
     "PairwiseComparison",
     "SphericityResult",
+    "apa_p",
     "format_p",
 ]
 
@@ -32,7 +33,8 @@ TEST_NOT_RUN = "not run"
 ROW_KEYS = ("measure", "conditions", "test", "statistic_name", "statistic", "df", "df1", "df2",
             "p", "p_method", "effect_size_name", "effect_size", "n", "normality_p",
             "sphericity_w", "sphericity_p", "epsilon_gg", "epsilon_hf", "p_gg", "p_exact",
-            "p_normal", "excluded", "reason")
+            "p_normal", "effect_size_ci_low", "effect_size_ci_high", "anova_F", "anova_df1",
+            "anova_df2", "result", "excluded", "reason")
 """Keys of :meth:`HypothesisTestResult.to_row`, in order."""
 
 
@@ -41,6 +43,19 @@ def format_p(p: float) -> str:
     if math.isnan(p):
         return "p = n/a"
     return "p < 0.001" if p < 0.001 else f"p = {p:.3f}"
+
+
+def apa_p(p: float) -> str:
+    """Format a p-value in APA style: ``p = .032``, ``p < .001``, ``p = 1``."""
+    if math.isnan(p):
+        return "p = n/a"
+    if p < 0.001:
+        return "p < .001"
+    return "p = 1" if p >= 0.9995 else f"p = {p:.3f}".replace("0.", ".", 1)
+
+
+def _number(value: float) -> str:
+    return f"{value:.2f}" if abs(value) < 1000 else f"{value:.4g}"
 
 
 def _format_df(df: float | tuple[float, float] | None) -> str:
@@ -135,10 +150,43 @@ class HypothesisTestResult:
     """Wilcoxon: pairs with a non-zero difference (zeros are dropped)."""
     excluded: tuple[str, ...] = ()
     """Subjects dropped for missing values (``nan_policy="omit"``)."""
+    effect_size_ci: tuple[float, float] | None = None
+    """Two-sided 95 % interval of the effect size (:mod:`analysis._stats.effect_sizes`)."""
+    anova_f: float | None = None
+    """The rm-ANOVA F when the Friedman test was chosen (reported with ``p_gg``)."""
+    anova_df: tuple[float, float] | None = None
+    """Its uncorrected degrees of freedom (k − 1, (n − 1)(k − 1))."""
 
     def __iter__(self) -> Iterator[float]:
         """Unpack as ``statistic, p``."""
         return iter((self.statistic, self.p))
+
+    def sentence(self) -> str:
+        """Return the result in APA style with the effect size and its interval.
+
+        E.g. ``t(10) = 3.21, p = .009, d_z = 0.97, 95 % CI [0.25, 1.66]``; a Friedman
+        result chosen for failed sphericity adds the Greenhouse-Geisser-corrected rm-ANOVA.
+        """
+        symbol = {"t": "t", "z": "z", "F": "F", "chi2": "χ²"}[self.statistic_name]
+        df = "" if self.df is None else f"({_format_df(self.df)})"
+        if self.n_nonzero == 0:
+            return f"no difference: all {self.n} differences are zero (z = 0, p = 1)"
+        effect = {"Cohen's d_z": "d_z", "matched-pairs rank-biserial r": "r_rb",
+                  "partial eta^2": "η²_p", "Kendall's W": "W"}.get(self.effect_size_name,
+                                                                   self.effect_size_name)
+        text = (f"{symbol}{df} = {_number(self.statistic)}, {apa_p(self.p)}"
+                + (f" ({self.p_method})" if self.statistic_name == "z" else "")
+                + f", {effect} = {_number(self.effect_size)}")
+        if self.effect_size_ci is not None:
+            low, high = self.effect_size_ci
+            text += f", 95 % CI [{_number(low)}, {_number(high)}]"
+        text += f", n = {self.n}"
+        if (self.anova_f is not None and self.p_gg is not None and self.epsilon_gg is not None
+                and self.anova_df is not None):
+            d1, d2 = (self.epsilon_gg * d for d in self.anova_df)
+            text += (f"; Greenhouse-Geisser rm-ANOVA F({d1:.3g}, {d2:.3g}) = "
+                     f"{_number(self.anova_f)}, {apa_p(self.p_gg)} (ε = {self.epsilon_gg:.2f})")
+        return text
 
     def to_row(self, measure: str | None = None) -> dict[str, object]:
         """Flat dict for the tidy test tables (one row per result).
@@ -171,6 +219,12 @@ class HypothesisTestResult:
             "p_gg": self.p_gg,
             "p_exact": self.p_exact,
             "p_normal": self.p_normal,
+            "effect_size_ci_low": None if self.effect_size_ci is None else self.effect_size_ci[0],
+            "effect_size_ci_high": None if self.effect_size_ci is None else self.effect_size_ci[1],
+            "anova_F": self.anova_f,
+            "anova_df1": None if self.anova_df is None else self.anova_df[0],
+            "anova_df2": None if self.anova_df is None else self.anova_df[1],
+            "result": self.sentence(),
             "excluded": "; ".join(self.excluded),
             "reason": self.reason,
         }

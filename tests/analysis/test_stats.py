@@ -630,3 +630,71 @@ def test_autocorrelated_pearson_keeps_r_and_widens_p_and_interval():
     assert "effective sample size" in adjusted.p_method
     white = stats.pearson_autocorrelated(rng.normal(size=50), rng.normal(size=50))
     assert white.n_effective <= 50
+
+
+# ---------------------------------------------------------------- effect-size intervals, APA
+
+
+def test_dz_interval_inverts_the_noncentral_t_distribution():
+    rng = np.random.default_rng(21)
+    a = rng.normal(5, 1, 12)
+    b = a - 0.8 + rng.normal(0, 0.6, 12)
+    result = stats.paired_test(a, b)
+    low, high = result.effect_size_ci
+    t, n = result.statistic, 12
+    assert sps.nct.cdf(t, n - 1, low * np.sqrt(n)) == pytest.approx(0.975, abs=1e-8)
+    assert sps.nct.cdf(t, n - 1, high * np.sqrt(n)) == pytest.approx(0.025, abs=1e-8)
+    assert low < result.effect_size < high
+    expected = (f"t(11) = {t:.2f}, p = {result.p:.3f}, d_z = {result.effect_size:.2f}, "
+                f"95 % CI [{low:.2f}, {high:.2f}], n = 12")
+    assert result.sentence() == expected.replace("p = 0.", "p = .")
+
+
+def test_partial_eta_interval_inverts_the_noncentral_f_distribution():
+    data = np.random.default_rng(22).normal(0, 1, (12, 3)) + np.array([0, 0.5, 1])
+    result = stats.rm_anova(data)
+    (df1, df2), (low, high) = result.df, result.effect_size_ci
+    total = df1 + df2 + 1
+
+    def lam(eta):
+        return eta * total / (1 - eta)
+
+    assert sps.ncf.cdf(result.statistic, df1, df2, lam(high)) == pytest.approx(0.025, abs=1e-7)
+    assert low == 0.0 or sps.ncf.cdf(result.statistic, df1, df2, lam(low)) == pytest.approx(
+        0.975, abs=1e-7)
+    assert low <= result.effect_size <= high
+
+
+def test_rank_biserial_interval_is_fisher_z_with_the_rank_se():
+    result = stats.wilcoxon_signed_rank([3, 1, 4, 1, 5, 9, 2, 6.0], [2, 2, 2, 2, 2, 2, 2, 2.0])
+    n = result.n_nonzero
+    se = np.sqrt((2 * n**3 + 3 * n**2 + n) / 6) / (n * (n + 1) / 2)
+    z = np.arctanh(result.effect_size)
+    assert result.effect_size_ci == pytest.approx((np.tanh(z - 1.959964 * se),
+                                                   np.tanh(z + 1.959964 * se)), abs=1e-6)
+
+
+def test_kendall_w_bootstrap_replicates_are_friedman_on_resampled_subjects():
+    from analysis._stats.effect_sizes import _friedman_w
+
+    values = np.random.default_rng(23).normal(0, 1, (9, 4)) + np.array([0, 0.3, 0.6, 0.9])
+    ranks = np.apply_along_axis(sps.rankdata, 1, values)
+    ties = np.zeros(9)
+    picked = np.array([0, 0, 3, 4, 4, 4, 7, 8, 2])
+    weights = np.bincount(picked, minlength=9).astype(float)[np.newaxis]
+    reference = sps.friedmanchisquare(*values[picked].T).statistic / (9 * 3)
+    assert _friedman_w(ranks, ties, weights)[0] == pytest.approx(reference)
+    result = stats.friedman(values)
+    low, high = result.effect_size_ci
+    assert 0 <= low <= result.effect_size <= high <= 1
+
+
+def test_a_friedman_result_for_failed_sphericity_states_the_gg_corrected_anova():
+    r1 = np.array([7, 6, 8, 5, 7, 6, 9, 7, 6, 8.])
+    data = np.c_[r1, r1, r1 - [1, 2, 1, 1, 2, 1, 1, 3, 1, 2]]
+    result = stats.repeated_measures_test(data)
+    anova = stats.rm_anova(data)
+    assert result.anova_f == pytest.approx(anova.statistic) and result.anova_df == anova.df
+    assert result.p_gg == pytest.approx(anova.p_gg)
+    assert "Greenhouse-Geisser rm-ANOVA F(1, 9)" in result.sentence()
+    assert result.to_row()["result"] == result.sentence()
