@@ -14,17 +14,19 @@ gain), ``C`` an individual offset and ``e`` white noise. People do not repeat th
 like that, so every drive t varies it (model version 2, calibrated to the reliability the
 thesis reports, ch. 6.6.1, 7.5.1, 8.7.1):
 
-* ``m_t[j] = g_t · exp(σ_f a[j] + σ_d b[j] − (σ_f² + σ_d²)/2)``: how strongly the same
-  incongruence is felt varies from event to event (``a``: AR(1), correlation time of an
-  event, σ_f) and drifts slowly within the drive (``b``: AR(1) of a minute, σ_d), and the
-  whole drive is rated with a gain g_t = exp(N(−σ_g²/2, σ_g)); all have mean 1, so the
-  mean rating is the model's and the rating-model fit stays unbiased;
+* ``m_t[j] = g_t · max(0, 1 + σ_f a[j] + σ_d b[j]) / E[max(0, ·)]``: how strongly the same
+  incongruence is felt varies from event to event (``a``: unit AR(1), correlation time of an
+  event, σ_f) and drifts slowly within the drive (``b``: unit AR(1) of a minute, σ_d), and
+  the whole drive is rated with a gain g_t = exp(N(−σ_g²/2, σ_g)); all have mean 1, so the
+  mean rating is the model's and the rating-model fit stays unbiased (a Gaussian, not a
+  log-normal, variation: its light upper tail rarely pushes a peak past the end stop 10);
 * ``c_t`` ~ N(0, σ_c): the resting level of the drive.
 
 A participant's *reliability* ρ — the expected correlation of two drives of the same
 condition at the population's reference coefficient of variation cv of s — fixes
-σ_f² + σ_d² = ln((cv²/ρ + 1)/(cv² + 1)) (the correlation of ``m_1 s`` and ``m_2 s`` with
-independent mean-one m); the drift takes its share of it. ρ is drawn per participant: most
+σ_f² + σ_d² = (1/ρ − 1)/(1 + 1/cv²) (the correlation of ``m_1 s`` and ``m_2 s`` with
+independent mean-one m of variance σ², before the truncation at 0); the drift takes its
+share of it. ρ is drawn per participant: most
 raters are *consistent* (ρ from a Beta distribution calibrated to ch. 6.6.1's mean α 0.77,
 σ 0.06), a few *borderline* (ρ near the inclusion limits of ch. 6.6.1 / 7.5.1) and a few
 *inconsistent* (below); a borderline rater's rating is partly (``signal_fraction``) the
@@ -60,7 +62,7 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike
-from scipy import signal
+from scipy import signal, stats
 
 import protocols
 from mca_runtime.motion import CUE_CHANNELS
@@ -270,7 +272,7 @@ class PlantedParameters:
     reliability : float
         ρ: planted correlation of two drives at the reference cv (module docstring).
     event_sd, drift_sd : float
-        σ_f, σ_d of the drive's log modulation [-]; event_time_s, drift_time_s their
+        σ_f, σ_d of the drive's modulation [-]; event_time_s, drift_time_s their
         correlation times [s].
     trial_gain_sd, trial_offset_sd : float
         σ_g [-] of the drive's log gain and σ_c [points] of its resting level.
@@ -370,8 +372,7 @@ def _beta(rng: np.random.Generator, mean: float, sd: float) -> float:
 
 def modulation_variance(reliability: float, reference_cv: float) -> float:
     """σ_f² + σ_d² that gives two drives the correlation ``reliability`` (module docstring)."""
-    cv2 = reference_cv**2
-    return float(np.log((cv2 / reliability + 1.0) / (cv2 + 1.0)))
+    return float((1.0 / reliability - 1.0) / (1.0 + 1.0 / reference_cv**2))
 
 
 def draw_planted(
@@ -517,10 +518,13 @@ def drive_modulation(p: PlantedParameters, event: ArrayLike, drift: ArrayLike,
         A standard-normal draw for the drive's gain g_t.
     """
     event, drift = np.asarray(event, dtype=float), np.asarray(drift, dtype=float)
-    log_m = (p.event_sd * _ar1(event, p.event_time_s) + p.drift_sd * _ar1(drift, p.drift_time_s)
-             - (p.event_sd**2 + p.drift_sd**2) / 2.0)
-    log_g = p.trial_gain_sd * gain - p.trial_gain_sd**2 / 2.0
-    return np.exp(log_m + log_g)
+    sd = math.hypot(p.event_sd, p.drift_sd)
+    varied = 1.0 + p.event_sd * _ar1(event, p.event_time_s) + p.drift_sd * _ar1(drift,
+                                                                                p.drift_time_s)
+    # a feeling cannot turn negative: max(0, ·), divided by its mean Φ(1/sd) + sd φ(1/sd)
+    mean = stats.norm.cdf(1.0 / sd) + sd * stats.norm.pdf(1.0 / sd) if sd > 0 else 1.0
+    gain_factor = math.exp(p.trial_gain_sd * gain - p.trial_gain_sd**2 / 2.0)
+    return np.maximum(varied, 0.0) / mean * gain_factor
 
 
 def latent_rating(p: PlantedParameters, omi: ArrayLike, noise: ArrayLike,
@@ -580,8 +584,11 @@ def _step(value: float, step: float) -> float:
 
 
 def posthoc_rating(p: PlantedParameters, rating: ArrayLike, rng: np.random.Generator) -> float:
-    """PR of a drive: ``max(0, slope · peak + intercept + e)`` in answer steps (may exceed 10)."""
-    peak = float(np.max(rating))
+    """PR of a drive: ``max(0, slope · peak + intercept + e)`` in answer steps (may exceed 10).
+
+    ``peak`` is the largest rating of the drive on the 0-10 scale (the knob showed no more).
+    """
+    peak = float(np.clip(np.max(rating), 0.0, _SCALE_MAX))
     value = p.posthoc["slope"] * peak + p.posthoc["intercept"] + rng.normal(0, p.posthoc["sd"])
     return max(0.0, _step(value, p.answer_step))
 

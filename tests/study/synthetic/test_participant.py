@@ -143,8 +143,9 @@ def test_posthoc_follows_the_peak_and_may_exceed_ten_section_ratings_stay_on_the
     p = _planted(posthoc={"slope": 1.0, "intercept": 0.5, "sd": 0.0},
                  section={"mean_share": 0.5, "bias": 0.0, "sd": 0.0})
     rng = np.random.default_rng(0)
-    assert posthoc_rating(p, [1.0, 12.0, 3.0], rng) == 12.5
-    assert posthoc_rating(p, [-4.0, -3.0], rng) == 0.0
+    assert posthoc_rating(p, [1.0, 12.0, 3.0], rng) == 10.5     # the peak as the knob showed it
+    assert posthoc_rating(p, [1.0, 7.0, 3.0], rng) == 7.5
+    assert posthoc_rating(p, [-4.0, -3.0], rng) == 0.5          # the knob showed 0
     assert section_rating(p, [2.0, 4.0], rng) == 3.5          # (3 + 4) / 2
     assert section_rating(p, [9.0, 20.0], rng) == 10.0
     noisy = _planted()
@@ -184,7 +185,7 @@ def test_a_broken_population_file_names_the_key(tmp_path):
     bad.write_text(text.replace("noise_sd = [0.15, 0.40]", "noise_sd = [0.4, 0.15]"))
     with pytest.raises(SyntheticModelError, match=r"\[individual\]: noise_sd: expected \[lo, hi\]"):
         load_population(bad)
-    bad.write_text(text.replace("weights = [1.5, 2.0, 1.0, 10.0, 10.0, 8.0]", "weights = [1]"))
+    bad.write_text(text.replace("weights = [1.0, 1.3, 0.65, 6.5, 6.5, 5.2]", "weights = [1]"))
     with pytest.raises(SyntheticModelError, match="weights: expected 6 numbers >= 0"):
         load_population(bad)
     with pytest.raises(SyntheticModelError, match="version: expected 2"):
@@ -210,21 +211,28 @@ def test_participant_add_synthetic_stores_planted_parameters_and_the_flag(tmp_pa
         assert not person.synthetic and person.planted is None
 
 
-def test_the_drive_modulation_has_mean_one_and_the_planted_log_variance():
-    p = _planted(event_sd=0.5, drift_sd=0.3, trial_gain_sd=0.2, event_time_s=4.0,
-                 drift_time_s=60.0)
+def test_the_drive_modulation_has_mean_one_and_the_planted_variance():
     rng = np.random.default_rng(2)
+    p = _planted(event_sd=0.6, drift_sd=0.4, trial_gain_sd=0.2, event_time_s=4.0,
+                 drift_time_s=60.0)
     drives = np.array([drive_modulation(p, rng.standard_normal(1500),
                                         rng.standard_normal(1500), rng.standard_normal())
                        for _ in range(400)])
-    assert drives.mean() == pytest.approx(1.0, abs=0.03)
-    assert np.log(drives).std() == pytest.approx(np.sqrt(0.5**2 + 0.3**2 + 0.2**2), rel=0.05)
+    assert drives.mean() == pytest.approx(1.0, abs=0.03)       # truncated at 0, renormalised
+    assert drives.min() >= 0.0
+    small = dataclasses.replace(p, event_sd=0.3, drift_sd=0.2, trial_gain_sd=0.0)
+    level = np.concatenate([drive_modulation(small, rng.standard_normal(1500),
+                                             rng.standard_normal(1500), 0.0)
+                            for _ in range(400)])
+    assert level.std() == pytest.approx(np.hypot(0.3, 0.2), rel=0.05)
     # the event process decorrelates over its correlation time (AR(1) at 5 Hz)
-    event = np.log(drive_modulation(dataclasses.replace(p, drift_sd=0.0, trial_gain_sd=0.0),
-                                    rng.standard_normal(200000), np.zeros(200000), 0.0))
+    event = drive_modulation(dataclasses.replace(small, drift_sd=0.0), rng.standard_normal(
+        200000), np.zeros(200000), 0.0)
     lag = int(4.0 / 0.2)
     assert np.corrcoef(event[:-lag], event[lag:])[0, 1] == pytest.approx(np.exp(-1), abs=0.02)
-    assert modulation_variance(0.5, 1.2) == pytest.approx(np.log((1.44 / 0.5 + 1) / 2.44))
+    # σ² for a planted correlation ρ at the reference cv: 1/(1 + (1 + 1/cv²) σ²) = ρ
+    sigma2 = modulation_variance(0.5, 1.2)
+    assert 1 / (1 + (1 + 1 / 1.44) * sigma2) == pytest.approx(0.5)
 
 
 def _reliability(p, omi_by_condition, repetitions=3):
