@@ -15,6 +15,8 @@ Two-sided intervals at ``confidence`` (0.95), each by the method the effect size
 
 from __future__ import annotations
 
+import itertools
+
 import numpy as np
 from scipy import optimize, stats
 
@@ -27,9 +29,20 @@ _W_SEED = 20
 
 
 def _root(function, low: float, high: float) -> float:
-    while function(low) * function(high) > 0:  # widen until the root is bracketed
-        low, high = low - (high - low), high + (high - low)
-    return float(optimize.brentq(function, low, high, xtol=1e-10))
+    """Find the root of a monotone ``function`` in [low, high] (NaN if it has none there).
+
+    The bracket is found on a grid first: SciPy's non-central distributions return NaN far
+    in their tails, where a plain bisection would stop.
+    """
+    grid = np.linspace(low, high, 401)
+    values = np.asarray(function(grid), dtype=float)        # vectorised over the grid
+    finite = np.flatnonzero(np.isfinite(values))
+    changes = [(a, k) for a, k in itertools.pairwise(finite)
+               if np.sign(values[a]) != np.sign(values[k])]
+    if not changes:
+        return float("nan")
+    a, k = changes[0]
+    return float(optimize.brentq(function, grid[a], grid[k], xtol=1e-10))
 
 
 def dz_interval(dz: float, n: int, confidence: float = 0.95) -> tuple[float, float]:
@@ -62,11 +75,12 @@ def partial_eta_interval(f: float, df1: float, df2: float,
         if stats.f.cdf(f, df1, df2) <= level:   # even λ = 0 puts F above this quantile
             return 0.0
         return _root(lambda lam: stats.ncf.cdf(f, df1, df2, lam) - level, 0.0,
-                     max(10.0, 10.0 * f * df1))
+                     max(10.0, 3.0 * f * df1 + 60.0 * np.sqrt(f * df1 + 1.0)))
 
     total = df1 + df2 + 1.0
     low, high = bound(1.0 - tail), bound(tail)
-    return low / (low + total), high / (high + total)
+    low = 0.0 if np.isnan(low) else low
+    return low / (low + total), (1.0 if np.isnan(high) else high / (high + total))
 
 
 def _friedman_w(ranks: np.ndarray, ties: np.ndarray, weights: np.ndarray) -> np.ndarray:

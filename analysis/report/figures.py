@@ -1,7 +1,10 @@
-"""Figures of the study report (matplotlib, Agg backend, PNG files).
+"""Figures of the study report (matplotlib, Agg backend; PNG for the page, SVG and PDF for a paper).
 
-One function per figure of the thesis; each takes the analysis tables, draws one figure and
-returns the file name it wrote into ``folder``:
+One function per figure of the thesis; each takes the analysis tables, draws one figure,
+writes it into ``folder`` as ``NAME.png``, ``NAME.svg`` and ``NAME.pdf`` and returns the PNG's
+file name. Ratings on the 0-10 scale are drawn on a fixed 0-10 axis (PR, which may exceed
+10, from 0 to at least 10), so figures of different blocks and studies compare; legends sit
+outside the axes, never over the traces:
 
 * :func:`reliability_figure` — α and mean inter-item r per participant, coloured by the
   inclusion decision (Fig. 6.6, 7.4, 8.15);
@@ -47,10 +50,24 @@ def _subplots(*args, **kwargs):
     return _pyplot().subplots(*args, layout="constrained", **kwargs)
 
 
+FORMATS = ("png", "svg", "pdf")
+"""Every figure is written in these formats (PNG shown in index.html)."""
+SCALE = (0.0, 10.0)
+"""The rating scale's axis range [points]."""
+
+
 def _save(fig, folder: Path, name: str) -> str:
-    fig.savefig(folder / name, dpi=DPI)
+    stem = name.removesuffix(".png")
+    for extension in FORMATS:
+        fig.savefig(folder / f"{stem}.{extension}", dpi=DPI)
     _pyplot().close(fig)
-    return name
+    return f"{stem}.png"
+
+
+def _legend(ax, **kwargs) -> None:
+    """Put the legend to the right of the axes (constrained layout makes room for it)."""
+    ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0, fontsize=8,
+              **kwargs)
 
 
 def reliability_figure(table: pd.DataFrame, rules, folder: Path) -> str:
@@ -76,7 +93,7 @@ def reliability_figure(table: pd.DataFrame, rules, folder: Path) -> str:
     if rules.measure == "alpha" and rules.interitem_r_range:
         for value in rules.interitem_r_range:
             axes[1].axhline(value, color="grey", linestyle=":", linewidth=0.8)
-    axes[0].legend(fontsize=8)
+    _legend(axes[1])
     fig.suptitle(f"Reliability per participant (rule: {rules.measure})")
     return _save(fig, folder, "reliability.png")
 
@@ -111,9 +128,10 @@ def mean_cr_figure(block: str, courses: dict[str, pd.DataFrame], pr_means: dict[
                     va="bottom", ha="left", color="grey")
     ax.set_xlabel("time [s]")
     ax.set_ylabel("rating [0-10]")
+    ax.set_ylim(*SCALE)
     ax.set_title(f"Mean CR with standard error, block {block} (numbers: section ids)",
                  pad=14)
-    ax.legend(fontsize=8, ncol=2)
+    _legend(ax)
     ax.grid(alpha=0.3)
     return _save(fig, folder, f"mean_cr_{block}.png")
 
@@ -133,8 +151,10 @@ def pr_figure(block: str, descriptives: pd.DataFrame, conditions: Sequence[str],
     ax.set_xticks(np.arange(len(groups)), ["overall" if g == "all" else f"trial {g}"
                                             for g in groups])
     ax.set_ylabel("PR (mean ± σ*)")
+    ax.set_ylim(0.0, max(SCALE[1], float(np.nanmax((own["mean"] + own["se"]).to_numpy(
+        dtype=float), initial=0.0)) * 1.05))
     ax.set_title(f"Post-hoc rating, block {block}")
-    ax.legend(fontsize=8)
+    _legend(ax)
     ax.grid(alpha=0.3)
     return _save(fig, folder, f"pr_{block}.png")
 
@@ -161,8 +181,9 @@ def spr_figure(block: str, spr: pd.DataFrame, sections: Sequence[int],
     ax.set_xticks(np.arange(len(sections)), [names.get(s, str(s)) for s in sections],
                   rotation=30, ha="right", fontsize=8)
     ax.set_ylabel("SPR [0-10]")
+    ax.set_ylim(*SCALE)
     ax.set_title(f"Section-wise post-hoc rating, block {block}")
-    ax.legend(fontsize=8)
+    _legend(ax)
     ax.grid(alpha=0.3, axis="y")
     return _save(fig, folder, f"spr_{block}.png")
 
@@ -181,7 +202,7 @@ def omi_figure(block: str, rms: pd.DataFrame, folder: Path) -> str:
         ax.set_xticks(np.arange(3), channels)
         ax.set_ylabel(f"rms OMI [{CHANNEL_UNITS[channels[0]]}]")
         ax.grid(alpha=0.3, axis="y")
-    axes[0].legend(fontsize=8)
+    _legend(axes[1])
     fig.suptitle(f"OMI rms per channel, block {block}")
     return _save(fig, folder, f"omi_{block}.png")
 
@@ -199,6 +220,7 @@ def rating_model_figure(block: str, courses: pd.DataFrame, folder: Path) -> str:
             ax.plot(measured["t"], measured["rating"], color="black", linewidth=1.2,
                     label="measured mean CR")
             ax.set_ylabel(f"{condition}\nrating [0-10]")
+            ax.set_ylim(*SCALE)
             ax.grid(alpha=0.3)
         fit_name = f"RM_M,{condition}"
         for model, lines in mine[mine["model"] != "measured"].groupby("model", sort=False):
@@ -206,7 +228,7 @@ def rating_model_figure(block: str, courses: pd.DataFrame, folder: Path) -> str:
             label = f"{model} (fit)" if model == fit_name else model
             ax.plot(lines["t"], lines["rating"], linewidth=1, label=label)
         for ax in axes[row]:
-            ax.legend(fontsize=7)
+            _legend(ax)
     axes[0][0].set_title("model fit")
     axes[0][1].set_title("cross-check")
     for ax in axes[-1]:
@@ -227,7 +249,7 @@ def planted_figure(planted: pd.DataFrame, folder: Path) -> str:
         ax.plot([0.0, high], [0.0, high], color="grey", linestyle="--", linewidth=0.8)
         ax.set_xlabel("planted weight")
         ax.set_ylabel("fitted weight")
-        ax.legend(fontsize=8)
+        _legend(ax)
         ax.grid(alpha=0.3)
     fig.suptitle("Rating model: fitted vs planted weights (included synthetic participants "
                  "and pooled)")

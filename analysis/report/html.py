@@ -3,9 +3,15 @@
 :func:`write_report` writes a :class:`~analysis.study_analysis.StudyAnalysis` into a report
 folder (default ``DIR/report``)::
 
-    index.html             self-contained page (figures are the PNG files in figures/)
-    figures/*.png          report_figures
+    index.html             the page, with a table of contents (figures: the PNG files)
+    figures/*.png|svg|pdf  report_figures, each in the three formats (SVG, PDF for a paper)
     *.csv                  the tables (REPORT_FILES; columns in docs/analysis.md)
+
+The page is laid out for 1,400 px: each table shows the columns a reader needs (the CSV has
+them all), numbers stay on one line, long texts wrap in columns of readable width, a table
+wider than the page scrolls sideways. Every test is stated as one APA-style sentence with
+its effect size and interval (``HypothesisTestResult.sentence``); a Friedman test chosen
+for failed sphericity carries the Greenhouse-Geisser-corrected rm-ANOVA in that sentence.
 
 The folder is assembled under a temporary name and then swapped in, so a failed run leaves
 the previous report intact. An existing folder is replaced only if it is a cuelab report
@@ -18,6 +24,7 @@ from __future__ import annotations
 
 import html
 import os
+import re
 import shutil
 from datetime import UTC, datetime
 from pathlib import Path
@@ -33,7 +40,8 @@ from analysis.study_analysis import StudyAnalysis
 from mca_runtime.motion import CUE_CHANNELS
 from ratings.recording.metadata import software_version
 
-__all__ = ["MARKER", "REPORT_FILES", "check_report_folder", "write_report"]
+__all__ = ["MARKER", "REPORT_FILES", "check_report_folder", "reliability_summary",
+           "write_report"]
 
 MARKER = ".cuelab-report"
 REPORT_FILES = {
@@ -62,32 +70,49 @@ REPORT_FILES = {
 """Every CSV of the report and what it holds."""
 
 
-def _fmt(value: object, digits: int = 3) -> str:
+_INTEGERS = {"section", "n", "N", "trials", "samples", "conditions", "conditions_planned",
+             "N_ci_low", "N_ci_high", "n_samples", "n_series", "participants", "repetition"}
+"""Columns shown as integers (a NaN elsewhere in them makes pandas store floats)."""
+_TEXTS = {"reason", "note", "detail", "message", "diagnostics", "family", "posthoc",
+          "excluded", "result", "motion", "p_method", "confounded", "value", "weights"}
+"""Columns of running text: they wrap, in a column wide enough to read."""
+_P_COLUMNS = ("p", "p_holm", "normality_p", "sphericity_p", "p_gg", "p_family",
+              "p_independent")
+
+
+def _fmt(value: object, digits: int = 3, integer: bool = False) -> str:
     if value is None or (isinstance(value, float) and np.isnan(value)):
         return ""
     if isinstance(value, bool | np.bool_):
         return "yes" if value else "no"
     if isinstance(value, float | np.floating):
+        if integer and float(value).is_integer():
+            return str(int(value))
         return f"{value:.{digits}g}" if abs(value) < 1e-3 and value != 0 else f"{value:.{digits}f}"
     return str(value)
 
 
 def _table(frame: pd.DataFrame, columns: list[str] | None = None, digits: int = 3,
-           p_columns: tuple[str, ...] = ("p", "p_holm", "normality_p", "sphericity_p",
-                                         "p_gg")) -> str:
+           p_columns: tuple[str, ...] = _P_COLUMNS) -> str:
     if frame is None or frame.empty:
         return "<p class='empty'>none</p>"
     shown = frame[[c for c in (columns or list(frame.columns)) if c in frame.columns]]
+    filled = [c for c in shown.columns
+              if shown[c].map(lambda v: v is not None and not (isinstance(v, float) and
+                                                               np.isnan(v)) and v != "").any()]
+    shown = shown[filled]  # a column without any value is left out of the page (not the CSV)
     head = "".join(f"<th>{html.escape(str(c))}</th>" for c in shown.columns)
     body = []
     for _, row in shown.iterrows():
         cells = []
         for column, value in row.items():
             text = (format_p(float(value)) if column in p_columns and value is not None
-                    and not pd.isna(value) else _fmt(value, digits))
-            cells.append(f"<td>{html.escape(text)}</td>")
+                    and not pd.isna(value) else _fmt(value, digits, column in _INTEGERS))
+            wrap = " class='text'" if column in _TEXTS or len(text) > 40 else ""
+            cells.append(f"<td{wrap}>{html.escape(text)}</td>")
         body.append("<tr>" + "".join(cells) + "</tr>")
-    return f"<table><thead><tr>{head}</tr></thead><tbody>{''.join(body)}</tbody></table>"
+    return (f"<div class='scroll'><table><thead><tr>{head}</tr></thead>"
+            f"<tbody>{''.join(body)}</tbody></table></div>")
 
 
 def _figure(name: str, caption: str) -> str:
@@ -95,16 +120,25 @@ def _figure(name: str, caption: str) -> str:
             f"<figcaption>{html.escape(caption)}</figcaption></figure>")
 
 
-_TEST_VIEW = ["measure", "condition", "kind", "conditions", "codes", "test", "statistic_name",
-              "statistic", "df", "p", "p_holm", "effect_size_name", "effect_size", "n",
-              "normality_p", "sphericity_p", "epsilon_gg", "excluded", "reason"]
+_TEST_VIEW = ["measure", "section_name", "condition", "kind", "conditions", "test", "result",
+              "p_holm", "p_family", "normality_p", "sphericity_p", "excluded", "reason"]
+_VALIDITY_VIEW = ["block", "kind", "condition", "conditions", "section_name", "r", "p", "n",
+                  "ci_low", "ci_high", "note"]
+_FAMILY_NOTE = ("<p>p: each section's test uncorrected, as the thesis' tables give it; "
+                "p_family: Holm's family-wise correction over the block's sections.</p>")
+_RELIABILITY_VIEW = ["participant", "alpha", "mean_interitem_r", "included", "category",
+                     "reason", "conditions", "conditions_planned", "trials", "note"]
 _STYLE = """
-body{font-family:system-ui,sans-serif;margin:2em;max-width:1400px;color:#222}
+body{font-family:system-ui,sans-serif;margin:2em auto;max-width:1360px;color:#222;padding:0 1em}
 table{border-collapse:collapse;margin:.5em 0 1.5em;font-size:12px}
-th,td{border:1px solid #ccc;padding:2px 6px;text-align:left;vertical-align:top}
-th{background:#f0f0f0} figure{margin:1em 0} img{max-width:100%}
-figcaption{font-size:12px;color:#555} .banner{background:#fff3cd;border:1px solid #e0c060;
-padding:.6em 1em;font-weight:bold} .empty{color:#888} h2{border-bottom:1px solid #ddd}
+th,td{border:1px solid #ccc;padding:2px 6px;text-align:left;vertical-align:top;
+white-space:nowrap} td.text{white-space:normal;min-width:16em;max-width:34em}
+th{background:#f0f0f0} .scroll{overflow-x:auto;max-width:100%} figure{margin:1em 0}
+img{max-width:100%} figcaption{font-size:12px;color:#555}
+.banner{background:#fff3cd;border:1px solid #e0c060;padding:.6em 1em;font-weight:bold}
+.empty{color:#888} h2{border-bottom:1px solid #ddd} .summary{font-size:15px}
+nav.toc{columns:3;font-size:13px;background:#f8f8f8;padding:.5em 1em;border:1px solid #ddd}
+nav.toc a{text-decoration:none} nav.toc .h3{margin-left:1.2em}
 """
 
 
@@ -121,17 +155,19 @@ def _section_table(analysis: StudyAnalysis, block: str, measure: str) -> pd.Data
                            values="mean", sort=False).reset_index()
     omnibus = tests[(tests["block"] == block) & (tests["kind"] == "omnibus")
                     & tests["measure"].str.startswith(measure)]
-    merged = wide.merge(omnibus[["section", "test", "statistic_name", "statistic", "df", "p",
-                                 "reason"]], on="section", how="left")
+    merged = wide.merge(omnibus[["section", "test", "result", "p", "p_family", "reason"]],
+                        on="section", how="left")
     return merged
 
 
 def _consistency_table(analysis: StudyAnalysis, block: str) -> pd.DataFrame:
     """Table 6.4 / 7.4 layout: measure × condition → statistic and p."""
     own = analysis.tests.consistency
-    own = own[(own["block"] == block) & (own["kind"] == "omnibus")]
+    own = own[(own["block"] == block) & own["kind"].isin(["omnibus", "subset"])]
     if own.empty:
         return own
+    own = own.assign(measure=[f"{m} (without r1, ch. 6.6.2)" if k == "subset" else m
+                              for m, k in zip(own["measure"], own["kind"], strict=True)])
     own = own.assign(result=[f"{n or ''} = {_fmt(s, 2)}, {format_p(p) if p == p else ''}"
                              if t != "not run" else "not run"
                              for n, s, p, t in zip(own["statistic_name"], own["statistic"],
@@ -158,8 +194,8 @@ def _omi_pmi_table(corr: pd.DataFrame, block: str) -> pd.DataFrame:
     if own.empty:
         return own
     wide = own.pivot_table(index=["group", "channel", "unit"], columns="condition",
-                           values=["r", "max_abs_omi"], sort=False)
-    wide.columns = [f"{'r' if v == 'r' else 'ε_OMI'} {c}" for v, c in wide.columns]
+                           values=["r", "p", "max_abs_omi"], sort=False)
+    wide.columns = [f"{'ε_OMI' if v == 'max_abs_omi' else v} {c}" for v, c in wide.columns]
     return wide.reset_index()
 
 
@@ -209,6 +245,7 @@ def _block_html(analysis: StudyAnalysis, block, folder: Path) -> str:
                                        "separate the sections (Fig. 6.7 / 7.5)."))
         parts.append("<h3>Sections: mean CR and test between conditions (Table 6.3 / 7.3 / "
                      "8.4)</h3>")
+        parts.append(_FAMILY_NOTE)
         parts.append(_table(_section_table(analysis, block.name, "CR")))
     if "PR" in block.ratings:
         name = figures.pr_figure(block.name, described, conditions, codes, folder)
@@ -231,6 +268,7 @@ def _block_html(analysis: StudyAnalysis, block, folder: Path) -> str:
         summary = analysis.tests.spr_summary
         parts.append(_table(summary[summary["block"] == block.name]))
         parts.append("<h3>Sections: SPR between conditions</h3>")
+        parts.append(_FAMILY_NOTE)
         parts.append(_table(_section_table(analysis, block.name, "SPR")))
     if (analysis.omi_rms["block"] == block.name).any():
         parts.append("<h3>Objective motion incongruence (Table 6.2 / 7.1)</h3>")
@@ -245,20 +283,56 @@ def _block_html(analysis: StudyAnalysis, block, folder: Path) -> str:
     return "\n".join(parts)
 
 
+def _with_interval(value: float, low: object, high: object, digits: int = 3) -> str:
+    if low is None or pd.isna(low):
+        return _fmt(value, digits, isinstance(value, int | np.integer))
+    if float(value).is_integer() and float(low).is_integer():
+        return f"{int(value)} [{int(low)}, {int(high)}]"
+    return f"{value:.{digits}f} [{float(low):.{digits}f}, {float(high):.{digits}f}]"
+
+
+def _weights_view(rows: pd.DataFrame) -> pd.DataFrame:
+    """Model rows with each weight and N as ``estimate [95 % interval]`` and the diagnostics."""
+    view = pd.DataFrame({"model": rows["model"].str.replace(" (Table 6.5, x10 for the 0-10 "
+                                                            "scale)", " ×10", regex=False),
+                         "kind": rows["kind"]})
+    view["N"] = [_with_interval(n, rows.get("N_ci_low", pd.Series(index=rows.index)).get(i),
+                                rows.get("N_ci_high", pd.Series(index=rows.index)).get(i))
+                 for i, n in rows["N"].items()]
+    view["C"] = rows["C"]
+    for channel in CUE_CHANNELS:
+        low = rows.get(f"w_{channel}_ci_low", pd.Series(index=rows.index))
+        high = rows.get(f"w_{channel}_ci_high", pd.Series(index=rows.index))
+        view[f"w_{channel}"] = [_with_interval(w, low.get(i), high.get(i))
+                                for i, w in rows[f"w_{channel}"].items()]
+    for column in ("rms", "diagnostics"):
+        if column in rows:
+            view[column] = rows[column]
+    return view
+
+
+def _warnings(flagged: pd.DataFrame) -> str:
+    found = "; ".join(f"{model}: {text}" for model, text in
+                      zip(flagged["model"], flagged["diagnostics"], strict=True))
+    return found or "no warning (no collinear channels, N inside the grid and identifiable)"
+
+
 def _model_html(analysis: StudyAnalysis, block: str, folder: Path) -> str:
     fits = analysis.fits
     own = fits.table[fits.table["block"] == block]
-    weights = ["model", "kind", "data", "N", "C", *[f"w_{c}" for c in CUE_CHANNELS], "rms",
-               "rms_normalised", "n_samples"]
     unique = own.drop_duplicates("model")
     folds = own[own["kind"] == "leave-one-out"]
+    flagged = unique[unique.get("diagnostics", pd.Series(dtype=str)).fillna("") != ""]
     parts = ["<h3>Rating model RM_M (ch. 6.4.4, Tables 6.5-6.6)</h3>",
              f"<p>Ratings in points (0-10); offset C: {analysis.options.offset}; N by grid "
              f"search 1…{analysis.options.n_max} samples of 0.2 s. Fitted on the mean CR "
              "of the included participants per condition and pooled; RM_C with the "
-             "published weights ×10.</p>",
-             _table(unique[unique["kind"].isin(["fit", "pooled", "baseline", "trials"])],
-                    weights, digits=4),
+             "published weights ×10. Weights and N: estimate [95 % participant-bootstrap "
+             "interval]; condition number: Belsley's, of the scaled regressors (> 30: "
+             "collinear).</p>",
+             _table(_weights_view(unique[unique["kind"].isin(["fit", "pooled", "baseline",
+                                                              "trials"])]), digits=4),
+             f"<p>Diagnostics: {html.escape(_warnings(flagged))}.</p>",
              "<p>rms of each model on each condition's mean CR (* model fit; in brackets "
              "r_RM relative to the condition's own fit):</p>",
              _table(_cross_table(fits, block)),
@@ -271,7 +345,7 @@ def _model_html(analysis: StudyAnalysis, block: str, folder: Path) -> str:
                      f" points over {len(folds)} folds (training rms "
                      f"{folds['rms'].mean():.3f}).</p>")
     parts.append("<h4>Per participant</h4>")
-    parts.append(_table(own[own["kind"] == "participant"], weights, digits=4))
+    parts.append(_table(_weights_view(own[own["kind"] == "participant"]), digits=4))
     return "\n".join(parts)
 
 
@@ -323,15 +397,19 @@ def _html(analysis: StudyAnalysis, folder: Path) -> str:
         columns=["", "value"])
     parts += [_table(meta), "<h2>Conditions (unblinded)</h2>", _table(data.conditions),
               "<h2>Participants</h2>", _table(analysis.demographics),
-              _quality_html(analysis), "<h2>Reliability (ch. 6.6.1, 7.5.1, 8.7.1)</h2>"]
+              _quality_html(analysis), "<h2>Reliability (ch. 6.6.1, 7.5.1, 8.7.1)</h2>",
+              f"<p class='summary'>{html.escape(reliability_summary(rel))}</p>"]
+    if rel.note:
+        parts.append(f"<p class='banner'>{html.escape(rel.note)}</p>")
     if len(rel.table):
         parts.append(_figure(figures.reliability_figure(rel.table, rel.rules, folder),
                              "Reliability per participant: green included, orange borderline"
                              " (included after the borderline rule, inspection or a manual "
                              "decision), red excluded (Fig. 6.6 / 7.4)."))
-    parts += [_table(rel.table), "<h3>Manual decisions</h3>", _table(rel.overrides),
+    parts += [_table(rel.table, _RELIABILITY_VIEW), "<h3>Manual decisions</h3>",
+              _table(rel.overrides),
               "<h2>Validity (ch. 6.6.1, Table 7.2, ch. 8.7, Table 8.5)</h2>",
-              _table(analysis.validity)]
+              _table(analysis.validity, _VALIDITY_VIEW)]
     for block in data.protocol.blocks:
         parts.append(_block_html(analysis, block, folder))
     if not analysis.fits.planted.empty:
@@ -345,7 +423,36 @@ def _html(analysis: StudyAnalysis, folder: Path) -> str:
     parts += [f"<li><a href='{n}'>{n}</a>: {html.escape(d)}</li>"
               for n, d in REPORT_FILES.items() if (folder.parent / n).exists()]
     parts.append("</ul></body></html>")
-    return "\n".join(parts)
+    return _with_contents("\n".join(parts))
+
+
+def reliability_summary(reliability) -> str:
+    """Return the thesis' summary line (ch. 6.6.1): mean α and σ (eq. 6.5) of the included."""
+    table = reliability.table
+    included = table[table["included"]]
+    alpha = included["alpha"].dropna().to_numpy(dtype=float)
+    if not alpha.size:
+        return f"Cronbach's α: no included participant with a defined α ({len(table)} rated)."
+    excluded = int((~table["included"]).sum())
+    return (f"A mean Cronbach's α of {alpha.mean():.2f} (σ: {alpha.std():.2f}) for the "
+            f"{alpha.size} included participants is reached; {excluded} of {len(table)} "
+            f"excluded by the rule '{reliability.rules.measure}' (thesis ch. 6.6.1: 0.77, "
+            f"σ 0.06 for 29 of 33).")
+
+
+def _with_contents(page: str) -> str:
+    """Give every h2/h3 an id and put a table of contents after the title."""
+    entries = []
+
+    def anchor(match: re.Match) -> str:
+        level, title = match.group(1), match.group(2)
+        key = f"s{len(entries) + 1}"
+        entries.append(f"<div class='{level}'><a href='#{key}'>{title}</a></div>")
+        return f"<{level} id='{key}'>{title}</{level}>"
+
+    page = re.sub(r"<(h2|h3)>(.*?)</\1>", anchor, page)
+    contents = "<nav class='toc'><b>Contents</b>" + "".join(entries) + "</nav>"
+    return page.replace("</h1>", "</h1>\n" + contents, 1)
 
 
 def _csv_tables(analysis: StudyAnalysis) -> dict[str, pd.DataFrame]:
