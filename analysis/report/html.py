@@ -16,16 +16,14 @@ for failed sphericity carries the Greenhouse-Geisser-corrected rm-ANOVA in that 
 The folder is assembled under a temporary name and then swapped in, so a failed run leaves
 the previous report intact. An existing folder is replaced only if it is a cuelab report
 (it holds the marker file ``.cuelab-report``); anything else is refused, so a report never
-overwrites other files. Conditions appear by name (the analysis unblinds) with their blinded
-codes listed.
+overwrites other files (:mod:`analysis._output_folder`). Conditions appear by name (the
+analysis unblinds) with their blinded codes listed.
 """
 
 from __future__ import annotations
 
 import html
-import os
 import re
-import shutil
 from datetime import UTC, datetime
 from pathlib import Path
 
@@ -33,7 +31,7 @@ import numpy as np
 import pandas as pd
 
 from analysis._measures import mean_course
-from analysis.exceptions import StudyDataError
+from analysis._output_folder import check_output_folder, replaced_folder
 from analysis.report import figures
 from analysis.stats import format_p
 from analysis.study_analysis import StudyAnalysis
@@ -483,21 +481,7 @@ def check_report_folder(out: str | Path) -> Path:
     StudyDataError
         If ``out`` is a file or a folder with other content.
     """
-    out = Path(out)
-    if out.exists() and (not out.is_dir() or (any(out.iterdir())
-                                              and not (out / MARKER).is_file())):
-        raise StudyDataError(f"{out}: report folder: expected a new folder or a previous cuelab "
-                             f"report (with {MARKER}), found other content; choose another "
-                             "--out")
-    return out
-
-
-def _prepare(out: Path) -> Path:
-    check_report_folder(out)
-    staging = out.with_name(f".{out.name}.partial-{os.getpid()}")
-    shutil.rmtree(staging, ignore_errors=True)
-    (staging / "figures").mkdir(parents=True)
-    return staging
+    return check_output_folder(out, MARKER, "report")
 
 
 def write_report(analysis: StudyAnalysis, out: str | Path, *, progress: bool = False) -> Path:
@@ -511,25 +495,12 @@ def write_report(analysis: StudyAnalysis, out: str | Path, *, progress: bool = F
     from tqdm import tqdm
 
     out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    staging = _prepare(out)
-    try:
+    with replaced_folder(out, MARKER, "report") as staging:
+        (staging / "figures").mkdir()
         tables = _csv_tables(analysis)
         for name, frame in tqdm(tables.items(), desc="writing tables", unit="table",
                                 disable=not progress, leave=False):
             frame.to_csv(staging / name, index=False)
         page = _html(analysis, staging / "figures")
         (staging / "index.html").write_text(page, encoding="utf-8")
-        (staging / MARKER).write_text("written by cuelab analyze; replaced on the next run\n",
-                                      encoding="utf-8")
-        if out.exists():
-            old = out.with_name(f".{out.name}.old-{os.getpid()}")
-            out.rename(old)
-            staging.rename(out)
-            shutil.rmtree(old)
-        else:
-            staging.rename(out)
-    except BaseException:
-        shutil.rmtree(staging, ignore_errors=True)
-        raise
     return out / "index.html"
