@@ -1,3 +1,4 @@
+import html
 import re
 
 import pandas as pd
@@ -9,7 +10,8 @@ from study.store.folder import Study
 
 DOCUMENTED = {
     # DESIGN.md "Tables of the report" and docs/analysis.md
-    "reliability.csv": {"participant", "alpha", "mean_interitem_r", "included", "reason"},
+    "reliability.csv": {"participant", "alpha", "mean_interitem_r", "included", "reason",
+                        "conditions", "conditions_planned", "note"},
     "validity.csv": {"block", "kind", "measure", "condition", "conditions", "section", "r", "p",
                      "n"},
     "overall_tests.csv": {"measure", "conditions", "test", "statistic", "df", "p",
@@ -17,16 +19,19 @@ DOCUMENTED = {
                           "reason", "p_holm"},
     "section_tests.csv": {"measure", "section", "section_name", "conditions", "test",
                           "statistic", "df", "p", "effect_size", "normality_p", "sphericity_p",
-                          "reason"},
+                          "reason", "p_family", "family", "result", "effect_size_ci_low",
+                          "effect_size_ci_high", "anova_F"},
     "consistency_tests.csv": {"measure", "condition", "conditions", "test", "statistic", "df",
                               "p", "effect_size", "normality_p", "sphericity_p", "reason"},
     "omi_rms.csv": {"block", "condition", "code", "channel", "unit", "rms", "reference",
                     "tau_percent"},
     "omi_pmi_corr.csv": {"block", "condition", "scope", "group", "channel", "r", "p",
-                         "max_abs_omi"},
+                         "max_abs_omi", "n_effective", "p_independent", "p_method"},
     "rating_model.csv": {"block", "model", "kind", "data", "N", "C", "w_f_x", "w_f_y", "w_f_z",
                          "w_omega_x", "w_omega_y", "w_omega_z", "rms", "r_rm_percent",
-                         "rms_left_out"},
+                         "rms_left_out", "condition_number", "confounded", "n_at_edge",
+                         "n_identifiable", "diagnostics", "w_f_x_ci_low", "w_omega_z_ci_high",
+                         "N_ci_low", "N_ci_high"},
     "planted_vs_fitted.csv": {"participant", "quantity", "planted", "fitted", "error"},
     "spr_summary.csv": {"section", "condition", "median", "q25", "q75", "min", "max"},
     "data_quality.csv": {"category", "participant", "trial", "message"},
@@ -113,3 +118,22 @@ def test_user_errors_are_one_line(study_copy, tmp_path, capsys):
     assert main(["analyze", str(folder), "--participants", "synthetic", "--quiet",
                  "--override", "P04-include"]) == 2
     assert "expected PARTICIPANT:include|exclude:REASON" in capsys.readouterr().err
+
+
+def test_the_report_is_ready_for_a_paper(report):
+    page = report.read_text(encoding="utf-8")
+    figures = report.parent / "figures"
+    for png in figures.glob("*.png"):
+        assert (figures / f"{png.stem}.svg").read_text(encoding="utf-8").lstrip().startswith(
+            "<?xml")
+        assert (figures / f"{png.stem}.pdf").read_bytes().startswith(b"%PDF")
+    contents = page[page.index("<nav class='toc'>"):page.index("</nav>")]
+    for key in re.findall(r"<h[23] id='(s\d+)'>", page):
+        assert f"href='#{key}'" in contents
+    text = html.unescape(page)
+    assert "A mean Cronbach's α of" in text and "included participants is reached" in text
+    assert "95 % CI [" in text and "p_family" in text
+    assert "Greenhouse-Geisser rm-ANOVA F(" in text     # beside Friedman (failed sphericity)
+    assert "participant-bootstrap" in text and "without r1, ch. 6.6.2" in text
+    sections = text.split("Sections: mean CR")[-1].split("</table>")[0]
+    assert "<td>3</td>" in sections and "<td>3.0</td>" not in sections   # integer ids
