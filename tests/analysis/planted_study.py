@@ -34,7 +34,7 @@ from pathlib import Path
 import numpy as np
 from scipy import signal
 
-from ratings.inputs.knob import KnobSample
+from ratings.inputs.knob.sampler import KnobSample
 from ratings.inputs.leader_ratings import PosthocRating, SectionRating
 from ratings.recording.messages import (
     actuators_message,
@@ -90,12 +90,12 @@ mca = "off"
 
 [[conditions]]
 name = "FILT-closed"
-code = "F2"
+code = "P"
 mca = "filt"
 
 [[conditions]]
 name = "HYB-closed"
-code = "H2"
+code = "W"
 mca = "hyb"
 
 [[phases]]
@@ -384,6 +384,7 @@ def build_planted_study(directory: Path, *, participants: Sequence[str] = PARTIC
                     break
                 if missing is not None and (pid, trial.index) == tuple(missing):
                     study.abort_trial(pid, "technical", detail="projector failed", repeat=False)
+                    study.mark_missing(pid, trial.index, "projector failed; not repeated")
                     continue
                 if trial.kind != "trial":
                     path.parent.mkdir(parents=True, exist_ok=True)
