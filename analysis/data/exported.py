@@ -58,6 +58,9 @@ _CHANNEL_UNITS = {"f_x": "m/s²", "f_y": "m/s²", "f_z": "m/s²", "omega_x": "ra
                   "omega_y": "rad/s", "omega_z": "rad/s"}
 _OMI = tuple(_c(ch, _CHANNEL_UNITS[ch], f"OMI y_V − y_S of {ch} (ch. 6.5)")
              for ch in CUE_CHANNELS)
+_RATED = (*_WHO, _c("block", "-", "block", "str"), _c("condition", "-", "condition", "str"),
+          _c("code", "-", "blinded code", "str"), _c("repetition", "-", "repetition", "int"),
+          _c("trial", "-", "trial index", "int"))
 _RATING = (_c("source", "-", "where the value comes from: study.db or recording", "str"),
            _c("entered_by", "-", "who entered it (participant, leader, synthetic)", "str"),
            _c("wall_time", "-", "when it was entered (ISO 8601, UTC)", "str"),
@@ -125,13 +128,9 @@ TABLES: dict[str, tuple[Column, ...]] = {
                           f"OMI of {ch}") for ch in CUE_CHANNELS),
                      *(_c(f"maxabs_{ch}", _CHANNEL_UNITS[ch], f"largest 100 Hz |OMI| of {ch}")
                        for ch in CUE_CHANNELS)),
-    "pr": (*_WHO, _c("block", "-", "block", "str"), _c("condition", "-", "condition", "str"),
-           _c("code", "-", "blinded code", "str"), _c("repetition", "-", "repetition", "int"),
-           _c("trial", "-", "trial index", "int"),
-           _c("pr", "points", "post-hoc rating of the trial (may exceed 10)"), *_RATING),
-    "spr": (*_WHO, _c("block", "-", "block", "str"), _c("condition", "-", "condition", "str"),
-            _c("code", "-", "blinded code", "str"), _c("repetition", "-", "repetition", "int"),
-            _c("trial", "-", "trial index", "int"), _c("section", "-", "section id", "int"),
+    "pr": (*_RATED, _c("pr", "points", "post-hoc rating of the trial (may exceed 10)"),
+           *_RATING),
+    "spr": (*_RATED, _c("section", "-", "section id", "int"),
             _c("section_name", "-", "section name", "str"),
             _c("spr", "points (0-10)", "section-wise post-hoc rating"), *_RATING),
     "reliability": (*_WHO, _c("alpha", "-", "Cronbach's α, mean over conditions"),
