@@ -64,6 +64,7 @@ from analysis.rating_model import (
     cross_check,
     fit_rating_model,
     leave_one_participant_out,
+    minimum_samples,
 )
 from mca_runtime.motion import CUE_CHANNELS
 
@@ -141,6 +142,14 @@ def _row(block: str, key: str, kind: str, data_key: str, model: RatingModel, rms
             "n_series": n_series, "filled": filled, "offset_mode": offset, **extra}
 
 
+def _refused(block: str, model: str, kind: str, data_key: str, n_samples: int,
+             need: int) -> dict:
+    """Return the row of a model not fitted for too few samples (the refusal, stated)."""
+    return {"block": block, "model": model, "kind": kind, "data": data_key,
+            "n_samples": n_samples,
+            "diagnostics": f"not fitted: {n_samples} samples, a fit needs at least {need}"}
+
+
 def planted_model(planted: dict) -> tuple[np.ndarray, int, float]:
     """Effective planted (weights, N, C) of a synthetic participant (module docstring)."""
     share = float(planted.get("signal_fraction", 1.0))
@@ -201,6 +210,10 @@ def fit_study_models(data: StudyData, participants: Sequence[str], *,
                 courses.append(pd.DataFrame({"block": block, "condition": condition,
                                              "model": "measured", "sample": course["sample"],
                                              "t": course["t"], "rating": course["mean"]}))
+        need = minimum_samples(offset, n_max > 1)
+        for condition in [c for c, item in mean_data.items() if item.rating.size < need]:
+            rows.append(_refused(block, f"RM_M,{condition}", "fit", f"mean CR {condition}",
+                                 mean_data.pop(condition).rating.size, need))
         if not mean_data:
             continue
         rated = list(dict.fromkeys(data.cr.loc[data.cr["block"] == block, "participant"]))
@@ -246,6 +259,11 @@ def fit_study_models(data: StudyData, participants: Sequence[str], *,
             by_person.setdefault(item.participant, []).append(item)
         scale = np.sqrt(np.mean(np.concatenate([s.omi for s in series]) ** 2, axis=0))
         for participant, items in by_person.items():
+            size = sum(s.rating.size for s in items)
+            if size < need:
+                rows.append(_refused(block, f"RM_M,{participant}", "participant", participant,
+                                     size, need))
+                continue
             fit = fit_rating_model(items, n_max=n_max, offset=offset,
                                    name=f"RM_M,{participant}")
             rows.append(_row(block, fit.model.name, "participant", participant, fit.model,

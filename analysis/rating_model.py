@@ -79,6 +79,7 @@ __all__ = [
     "fit_weights",
     "leave_one_participant_out",
     "load_fit_settings",
+    "minimum_samples",
     "moving_average",
     "relative_deviation_rm",
 ]
@@ -473,9 +474,15 @@ def _square_root(gram: np.ndarray) -> np.ndarray:
     return np.sqrt(np.clip(eigenvalues, 0.0, None))[:, np.newaxis] * vectors.T
 
 
+def minimum_samples(offset: Offset, grid: bool = True) -> int:
+    """Fewest 5 Hz samples a fit accepts: ``per_parameter`` × (6 weights, C, N as fitted)."""
+    return load_fit_settings().samples_per_parameter * (len(CUE_CHANNELS) + (offset != "zero")
+                                                        + grid)
+
+
 def _check_samples(n_samples: int, offset: Offset, grid: bool, name: str) -> None:
     parameters = len(CUE_CHANNELS) + (offset != "zero") + grid
-    need = load_fit_settings().samples_per_parameter * parameters
+    need = minimum_samples(offset, grid)
     if n_samples < need:
         raise AnalysisInputError(
             f"{name}: {n_samples} samples for {parameters} parameters (6 weights"
