@@ -407,11 +407,13 @@ def draw_planted(
     consistent = bool(rng.uniform() >= population.inconsistent_fraction)
     signal_fraction = 1.0 if consistent else _uniform(rng, population.signal_fraction)
     dropout = rng.uniform() < population.dropout_probability
-    borderline = consistent and rng.uniform() < population.borderline_fraction
+    # model version 2's draws come from a stream of their own: every draw of version 1 stays
+    variation = stream(study_seed, participant, "reliability")
+    borderline = consistent and variation.uniform() < population.borderline_fraction
     kind = "borderline" if borderline else ("consistent" if consistent else "inconsistent")
     if borderline:
-        signal_fraction = _uniform(rng, population.borderline_signal_fraction)
-    reliability = _beta(rng, population.reliability_mean, population.reliability_sd)
+        signal_fraction = _uniform(variation, population.borderline_signal_fraction)
+    reliability = _beta(variation, population.reliability_mean, population.reliability_sd)
     variance = modulation_variance(reliability, population.reference_cv)
     return PlantedParameters(
         participant=participant,

@@ -156,7 +156,7 @@ def test_cached_load_equals_the_fresh_one(planted, planted_data):
 
 def test_a_changed_recording_is_found_although_cached(planted_data, study_copy):
     folder = study_copy()
-    target = sorted((folder / "recordings" / "P02").glob("*MCA_OFF_r2.mcap"))[0]
+    target = sorted((folder / "recordings" / "P02").glob("*_T_r2.mcap"))[0]
     with open(target, "ab") as stream:
         stream.write(b"\0")
     with pytest.raises(StudyDataError, match=rf"{target.name}.*P02.*sha256 expected"):
@@ -186,7 +186,7 @@ def test_a_flipped_byte_with_size_and_mtime_restored_is_found_through_the_cache(
     (b"", "the file is empty"), (b"not mcap", "the file does not start with the MCAP")])
 def test_an_empty_or_foreign_recording_is_named(planted_data, study_copy, content, what):
     folder = study_copy()  # (the files are mapped into memory to be read: an empty one too)
-    target = sorted((folder / "recordings" / "P03").glob("*MCA_OFF_r2.mcap"))[0]
+    target = sorted((folder / "recordings" / "P03").glob("*_T_r2.mcap"))[0]
     target.write_bytes(content)
     with pytest.raises(StudyDataError, match=rf"{target.name}.*not an MCAP recording: {what}"):
         load_study(folder, cache=False)
@@ -194,7 +194,7 @@ def test_an_empty_or_foreign_recording_is_named(planted_data, study_copy, conten
 
 def test_a_missing_recording_is_named(planted_data, study_copy):
     folder = study_copy()
-    target = sorted((folder / "recordings" / "P05").glob("*MCA_BM_r1.mcap"))[0]
+    target = sorted((folder / "recordings" / "P05").glob("*_K_r1.mcap"))[0]
     target.unlink()
     with pytest.raises(StudyDataError, match=rf"study inconsistent.*{target.name}.*participant "
                                              r"P05.*MCA_BM r1"):
