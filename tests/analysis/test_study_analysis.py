@@ -242,6 +242,7 @@ def test_fitted_rating_model_weights_are_near_the_planted_ones(planted_analysis)
     assert (folds["rms_left_out"] < 1.0).all()
 
 
+@pytest.mark.slow
 def test_zero_offset_option_reaches_the_fit(planted_data):
     analysis = analyze_study(planted_data, AnalysisOptions(offset="zero", n_max=6))
     table = analysis.fits.table
