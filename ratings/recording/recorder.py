@@ -11,11 +11,14 @@ ratings (entered by hand, irreplaceable) are made durable immediately. The file 
 final name — a partial file is recoverable where it is expected — and an existing file is
 never overwritten.
 
+The file is format 2 (:data:`FORMAT_VERSION`, docs/recording.md): the topics of fixed layout
+as CDR messages with ros2msg schemas (:mod:`ratings.recording.cdr`), the others as JSON with
+JSON Schemas; every message is checked against its topic's fields before it is written.
 The 100 Hz topics can also be written a block of samples at a time from arrays
 (:meth:`Recorder.write_block`, :mod:`ratings.recording.samples`): the block is checked against the
-schema and encoded in a few numpy and msgspec calls — or, for a drive whose messages were
-encoded beforehand (:class:`ratings.recording.samples.EncodedSamples`), taken from them after a
-bit-for- bit comparison of the values — and added to the chunk as runs of messages
+schema and encoded in a few numpy calls — or, for a drive whose messages were encoded
+beforehand (:class:`ratings.recording.samples.EncodedSamples`), taken from them after a
+bit-for-bit comparison of the values — and added to the chunk as runs of messages
 (:class:`ratings.recording._writer.McapWriter`). Either way the file holds the same messages as
 writing them one by one.
 
@@ -51,6 +54,7 @@ from ratings.exceptions import (
 )
 from ratings.recording._decode import check_message
 from ratings.recording._writer import McapWriter
+from ratings.recording.cdr import cdr_layout
 from ratings.recording.messages import event_message
 from ratings.recording.metadata import TRIAL_RECORD, Attachment, TrialMetadata, software_version
 from ratings.recording.samples import EncodedSamples, sample_layout
@@ -70,8 +74,9 @@ from ratings.scale import KnobCalibration
 
 __all__ = ["FORMAT_VERSION", "Recorder", "fsync_directory"]
 
-FORMAT_VERSION = "1"
-"""Version of the recording format, stored as ``format_version`` in the ``trial`` record."""
+FORMAT_VERSION = "2"
+"""Version of the recording format written, stored as ``format_version`` in the ``trial``
+record (1: every topic JSON; 2: the fixed-layout topics CDR)."""
 
 _DURABLE_AT_ONCE = frozenset({POSTHOC.name, SECTION.name})
 _CHUNK_SIZE_LIMIT = 4 << 20  # [bytes] safety bound; 1 s of all topics is ~0.2 MB
@@ -198,6 +203,12 @@ class Recorder:
         """
         if self._sink is not None:
             raise RecordingError(f"{self.path}: recorder already started")
+        # Everything is prepared before the file is created, and its first bytes go out in one
+        # write right after: a process killed in between leaves an empty file, so that window
+        # is kept to the few records' serialisation (the directory is fsync-ed after).
+        schemas = [(topic, *_schema(topic)) for topic in TOPICS.values()]
+        library = f"{software_version()} (mcap-python {mcap_version})"
+        record = self.metadata.to_record() | {"format_version": FORMAT_VERSION}
         try:
             self._stream = open(self.path, "xb")  # noqa: SIM115  (closed in finish)
         except FileExistsError:
@@ -208,22 +219,15 @@ class Recorder:
             raise RecordingNotFoundError(
                 f"{self.path}: folder {self.path.parent} does not exist"
             ) from None
-        fsync_directory(self.path.parent)
         sink = _Sink(self._stream, self.chunk_seconds)
-        sink.writer.start(profile="", library=f"{software_version()} (mcap-python {mcap_version})")
-        for topic in TOPICS.values():
-            schema = json_schema(topic)
-            schema_id = sink.writer.register_schema(
-                topic.schema_name, SchemaEncoding.JSONSchema, _json_bytes(schema),
-                chunk_group=topic.chunk_group,
-            )
+        sink.writer.start(profile="", library=library)
+        for topic, schema, encoding in schemas:
+            schema_id = sink.writer.register_schema(*schema, chunk_group=topic.chunk_group)
             self._channels[topic.name] = sink.writer.register_channel(
-                topic.name, MessageEncoding.JSON, schema_id, self._channel_metadata(topic),
+                topic.name, encoding, schema_id, self._channel_metadata(topic),
                 chunk_group=topic.chunk_group,
             )
-        sink.writer.add_metadata(
-            TRIAL_RECORD, self.metadata.to_record() | {"format_version": FORMAT_VERSION}
-        )
+        sink.writer.add_metadata(TRIAL_RECORD, record)
         for attachment in self.attachments:
             sink.writer.add_attachment(
                 attachment.create_time_ns,
@@ -233,6 +237,7 @@ class Recorder:
                 attachment.data,
             )
         sink.flush()
+        fsync_directory(self.path.parent)
         self._sink = sink
         if self.writer_thread:
             self._queue = queue.Queue(maxsize=self.queue_size)
@@ -306,16 +311,10 @@ class Recorder:
         topic = _topic(topic)
         if self._sink is None or self._finished:
             raise RecordingError(f"{self.path}: recorder is not running (start() it first)")
-        data = encode_message(topic, message)
-        reason = check_message(topic, data)
-        if reason is not None:
-            where = next(nonfinite_paths(message), None)
-            if where is not None:
-                reason = (
-                    f"field {where} is not finite; NaN/Infinity are allowed only in the knob's "
-                    "raw value, diagnostics and event details"
-                )
-            raise MessageError(f"{topic.name}: {reason}")
+        if topic.fixed_layout:
+            data = cdr_layout(topic).encode_message(message)
+        else:
+            data = _json_message(topic, message)
         t = float(message["t"])
         record = self.counts[topic.name]
         item = (self._channels[topic.name], t_to_ns(t), data, record)
@@ -337,7 +336,7 @@ class Recorder:
         """Write n consecutive samples of one or more 100 Hz topics from arrays.
 
         The same messages as n :meth:`write` calls per topic (record numbers, log times,
-        JSON text), split into the chunks of their seconds.
+        message bytes), split into the chunks of their seconds.
 
         Parameters
         ----------
@@ -465,6 +464,37 @@ def _topic(topic: str | Topic) -> Topic:
         raise MessageError(
             f"unknown topic {topic!r}; expected one of {', '.join(TOPICS)}"
         ) from None
+
+
+def _schema(topic: Topic) -> tuple[tuple[str, str, bytes], str]:
+    """Return a topic's schema (name, encoding, data) and message encoding in format 2."""
+    if topic.fixed_layout:
+        layout = cdr_layout(topic)
+        return (layout.schema_name, SchemaEncoding.ROS2,
+                layout.schema_text.encode()), MessageEncoding.CDR
+    return (topic.schema_name, SchemaEncoding.JSONSchema,
+            _json_bytes(json_schema(topic))), MessageEncoding.JSON
+
+
+def _json_message(topic: Topic, message: Mapping[str, Any]) -> bytes:
+    """Encode a message of a JSON topic and check it (``_decode.check_message``).
+
+    Raises
+    ------
+    MessageError
+        The message does not match the topic's schema (names the field).
+    """
+    data = encode_message(topic, message)
+    reason = check_message(topic, data)
+    if reason is not None:
+        where = next(nonfinite_paths(message), None)
+        if where is not None:
+            reason = (
+                f"field {where} is not finite; NaN/Infinity are allowed only in the knob's "
+                "raw value, diagnostics and event details"
+            )
+        raise MessageError(f"{topic.name}: {reason}")
+    return data
 
 
 def _json_bytes(value: Any) -> bytes:

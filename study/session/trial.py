@@ -52,7 +52,7 @@ from mca_runtime.simulator.actuators import actuator_sample
 from mca_runtime.simulator.kinematics import cues_sample
 from mca_runtime.simulator.workspace import check_sample
 from ratings.recording.messages import event_message
-from ratings.recording.metadata import Attachment, TrialMetadata
+from ratings.recording.metadata import MCA_CONFIG, Attachment, TrialMetadata, mca_config_extra
 from ratings.recording.recorder import Recorder
 from ratings.recording.topics import EVENTS
 from study.session._drive import Drive, DriveAbortError
@@ -139,7 +139,8 @@ def _realtime(ctx: TrialContext) -> TrialOutcome:
         first = next(i for i, (kind, _) in enumerate(arrived) if kind in ("started", "end"))
         if arrived[first][0] == "end":  # refused (or failed) before anything was driven
             return TrialOutcome(False, detail=arrived[first][1].detail)
-        ctx = _started(ctx)
+        priority = next((value for kind, value in arrived if kind == "priority"), "unknown")
+        ctx = replace(_started(ctx), drive_priority=priority)
         with _recorder(ctx) as recorder:
             drive = Drive(ctx, recorder)
             end = _monitor(process, drive, arrived[first + 1:])
@@ -317,11 +318,15 @@ def _metadata(ctx: TrialContext) -> TrialMetadata:
              "link": "udp lockstep" if ctx.fast else "udp real time (drive process)"}
     if ctx.cpu_latency_us is not None:
         extra["cpu_latency_us"] = str(ctx.cpu_latency_us)
+    if ctx.drive_priority:
+        extra["drive_process_priority"] = ctx.drive_priority
     if ctx.prepared is not None:
         extra |= {"motion_file": str(ctx.prepared.source.relative_to(ctx.study.directory)
                                      if ctx.prepared.source.is_relative_to(ctx.study.directory)
                                      else ctx.prepared.source),
                   "motion_sha256": ctx.prepared.sha256}
+    extra |= mca_config_extra(ctx.mca) if ctx.mca is not None else \
+        {MCA_CONFIG: ctx.prepared.mca_config} if ctx.prepared and ctx.prepared.mca_config else {}
     return TrialMetadata(
         study=ctx.study.protocol.study_id, participant=trial.participant, session=1,
         trial_index=trial.index, condition=trial.condition, blinded_code=trial.code,
