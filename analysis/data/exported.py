@@ -21,6 +21,7 @@ import pandas as pd
 
 from analysis.data.load import StudyData
 from analysis.exceptions import StudyDataError
+from mca_runtime.cue_scores import FLAGS, SQUARED
 from mca_runtime.motion import CUE_CHANNELS
 
 __all__ = ["FORMATS", "PROTOCOL_FILE", "TABLES", "Column", "dictionary_frame", "load_exported",
@@ -58,6 +59,17 @@ _CHANNEL_UNITS = {"f_x": "m/s²", "f_y": "m/s²", "f_z": "m/s²", "omega_x": "ra
                   "omega_y": "rad/s", "omega_z": "rad/s"}
 _OMI = tuple(_c(ch, _CHANNEL_UNITS[ch], f"OMI y_V − y_S of {ch} (ch. 6.5)")
              for ch in CUE_CHANNELS)
+_CUE_TERMS = {"physical_rest": "squared OMI of a simulator at rest (y_V − g)",
+              "perceived": "squared perceived OMI (vestibular model)",
+              "perceived_rest": "squared perceived OMI of a simulator at rest",
+              "false": "100 Hz samples with a false cue", "missing": "with a missing cue",
+              "missing_rest": "with a missing cue at rest"}
+"""The cue terms of ``mca_runtime.cue_scores`` summed per trial and section (physical is
+``sumsq``)."""
+_CUE_SUMS = tuple(
+    _c(f"{term}_{ch}", f"({_CHANNEL_UNITS[ch]})²" if term in SQUARED else "-",
+       f"sum over the section's 100 Hz samples of the {_CUE_TERMS[term]}, {ch}")
+    for term in (*SQUARED[1:], *FLAGS) for ch in CUE_CHANNELS)
 _RATED = (*_WHO, _c("block", "-", "block", "str"), _c("condition", "-", "condition", "str"),
           _c("code", "-", "blinded code", "str"), _c("repetition", "-", "repetition", "int"),
           _c("trial", "-", "trial index", "int"))
@@ -127,7 +139,7 @@ TABLES: dict[str, tuple[Column, ...]] = {
                      *(_c(f"sumsq_{ch}", f"({_CHANNEL_UNITS[ch]})²", f"sum of squared 100 Hz "
                           f"OMI of {ch}") for ch in CUE_CHANNELS),
                      *(_c(f"maxabs_{ch}", _CHANNEL_UNITS[ch], f"largest 100 Hz |OMI| of {ch}")
-                       for ch in CUE_CHANNELS)),
+                       for ch in CUE_CHANNELS), *_CUE_SUMS),
     "pr": (*_RATED, _c("pr", "points", "post-hoc rating of the trial (may exceed 10)"),
            *_RATING),
     "spr": (*_RATED, _c("section", "-", "section id", "int"),
