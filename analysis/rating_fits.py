@@ -12,6 +12,15 @@ fitting: exact NNLS for each N, grid search N = 1…N_max at 0.2 s):
   leave-one-participant-out validation (refit without each participant, rms on the one left
   out).
 
+Every fitted model's row carries its diagnostics (condition number, confounded channels, N
+at the grid edge, N identifiable; :class:`analysis.rating_model.FitDiagnostics`) and, for
+the models of several participants, participant-bootstrap intervals of the weights and N
+(``w_<channel>_ci_low/high``, ``N_ci_low/high``; :func:`analysis.rating_model.
+bootstrap_weights`): for ``RM_M,<condition>`` from the included participants' trials of
+that condition (in open loop every trial of a condition has the same OMI, so the fit on the
+mean course is the fit on its trials), for ``RM_M,pooled`` and ``RM_M,trials`` from all
+their trials.
+
 Scale: ratings in points of the 0-10 scale (weights in points per m/s² or rad/s, rms in
 points; ``rms_normalised`` = rms / 10 is the scale of Table 6.6, whose ratings were divided by
 the maximum rating 10). RM_C's published weights (Table 6.5) fit normalised ratings, so they
@@ -24,9 +33,11 @@ average then still sees the OMI in order). ``filled`` counts them.
 
 Synthetic participants (``planted_vs_fitted.csv``): the planted weights, N and C against the
 fitted ones, per participant and pooled (the mean of the included participants' planted
-values against ``RM_M,trials``). An inconsistent rater's effective planted weights are
-``signal_fraction`` times the weights and their offset includes ``(1 - signal_fraction)``
-times the wander mean. Besides the relative error of each weight, ``contribution_error`` is
+values against ``RM_M,trials``). An inconsistent or borderline rater's effective planted
+weights are ``signal_fraction`` times the weights and their offset includes
+``(1 - signal_fraction)`` times the wander mean; the drive-to-drive variation of the rating
+has mean one and leaves the expected rating unchanged (:mod:`study.synthetic.participant`).
+Besides the relative error of each weight, ``contribution_error`` is
 ‖(w_fit − w_planted) · rms|OMI|‖ / ‖w_planted · rms|OMI|‖ over the channels: the error in
 rating points the weights make on this study's OMI (a weight on a channel with tiny OMI is
 not identifiable, and does not matter).
@@ -49,9 +60,11 @@ from analysis.rating_model import (
     RM_C,
     RatedSeries,
     RatingModel,
+    bootstrap_weights,
     cross_check,
     fit_rating_model,
     leave_one_participant_out,
+    minimum_samples,
 )
 from mca_runtime.motion import CUE_CHANNELS
 
@@ -129,12 +142,20 @@ def _row(block: str, key: str, kind: str, data_key: str, model: RatingModel, rms
             "n_series": n_series, "filled": filled, "offset_mode": offset, **extra}
 
 
+def _refused(block: str, model: str, kind: str, data_key: str, n_samples: int,
+             need: int) -> dict:
+    """Return the row of a model not fitted for too few samples (the refusal, stated)."""
+    return {"block": block, "model": model, "kind": kind, "data": data_key,
+            "n_samples": n_samples,
+            "diagnostics": f"not fitted: {n_samples} samples, a fit needs at least {need}"}
+
+
 def planted_model(planted: dict) -> tuple[np.ndarray, int, float]:
     """Effective planted (weights, N, C) of a synthetic participant (module docstring)."""
     share = float(planted.get("signal_fraction", 1.0))
     weights = share * np.asarray(planted["weights"], dtype=float)
     offset = float(planted.get("offset", 0.0))
-    if not planted.get("consistent", True):
+    if share < 1.0:
         offset += (1.0 - share) * float(planted.get("wander_mean", 0.0))
     return weights, int(planted["window"]), offset
 
@@ -189,14 +210,32 @@ def fit_study_models(data: StudyData, participants: Sequence[str], *,
                 courses.append(pd.DataFrame({"block": block, "condition": condition,
                                              "model": "measured", "sample": course["sample"],
                                              "t": course["t"], "rating": course["mean"]}))
+        need = minimum_samples(offset, n_max > 1)
+        for condition in [c for c, item in mean_data.items() if item.rating.size < need]:
+            rows.append(_refused(block, f"RM_M,{condition}", "fit", f"mean CR {condition}",
+                                 mean_data.pop(condition).rating.size, need))
         if not mean_data:
             continue
-        models = {}
+        rated = list(dict.fromkeys(data.cr.loc[data.cr["block"] == block, "participant"]))
+        every, _ = _trial_series(data, block, rated)
+        series = [s for s in every if s.participant in set(participants)]
+
+        def intervals(items: list[RatedSeries]) -> dict:
+            if len({s.participant for s in items}) < 2:
+                return {}
+            return bootstrap_weights(items, n_max=n_max, offset=offset).to_row()
+
+        models, extras = {}, {}
         for condition, item in mean_data.items():
-            models[condition] = fit_rating_model(item, n_max=n_max, offset=offset,
-                                                 name=f"RM_M,{condition}").model
-        models["pooled"] = fit_rating_model(list(mean_data.values()), n_max=n_max,
-                                            offset=offset, name="RM_M,pooled").model
+            fit = fit_rating_model(item, n_max=n_max, offset=offset, name=f"RM_M,{condition}")
+            models[condition] = fit.model
+            extras[condition] = {**fit.diagnostics.to_row(), **intervals(
+                [s for s in series if s.condition == condition])}
+        fit = fit_rating_model(list(mean_data.values()), n_max=n_max, offset=offset,
+                               name="RM_M,pooled")
+        models["pooled"] = fit.model
+        everyone = intervals(series)
+        extras["pooled"] = {**fit.diagnostics.to_row(), **everyone}
         models["RM_C"] = RM_C_POINTS
         check = cross_check(models, mean_data)
         relative = check.relative()
@@ -208,24 +247,28 @@ def fit_study_models(data: StudyData, participants: Sequence[str], *,
                 rows.append(_row(block, model.name, own, f"mean CR {condition}", model,
                                  float(check.rms.loc[key, condition]), item.rating.size, 1,
                                  mean_filled[condition], offset,
-                                 r_rm_percent=float(relative.loc[key, condition])))
+                                 r_rm_percent=float(relative.loc[key, condition]),
+                                 **extras.get(key, {})))
                 courses.append(pd.DataFrame({
                     "block": block, "condition": condition, "model": model.name,
                     "sample": np.arange(item.rating.size), "t": times[condition],
                     "rating": model.predict(item.omi)}))
-        rated = list(dict.fromkeys(data.cr.loc[data.cr["block"] == block, "participant"]))
-        every, _ = _trial_series(data, block, rated)
-        series = [s for s in every if s.participant in set(participants)]
         filled = sum(_filled(s.rating)[1] for s in series)
         by_person: dict[str, list[RatedSeries]] = {}
         for item in every:
             by_person.setdefault(item.participant, []).append(item)
         scale = np.sqrt(np.mean(np.concatenate([s.omi for s in series]) ** 2, axis=0))
         for participant, items in by_person.items():
+            size = sum(s.rating.size for s in items)
+            if size < need:
+                rows.append(_refused(block, f"RM_M,{participant}", "participant", participant,
+                                     size, need))
+                continue
             fit = fit_rating_model(items, n_max=n_max, offset=offset,
                                    name=f"RM_M,{participant}")
             rows.append(_row(block, fit.model.name, "participant", participant, fit.model,
-                             fit.rms, fit.n_samples, fit.n_series, 0, offset))
+                             fit.rms, fit.n_samples, fit.n_series, 0, offset,
+                             **fit.diagnostics.to_row()))
             if participant in planted:
                 w, n, c = planted_model(planted[participant])
                 planted_rows += _planted_rows(block, participant, w, n, c, fit.model, scale,
@@ -235,7 +278,8 @@ def fit_study_models(data: StudyData, participants: Sequence[str], *,
             bar.update()
         pooled = fit_rating_model(series, n_max=n_max, offset=offset, name="RM_M,trials")
         rows.append(_row(block, pooled.model.name, "trials", "all trials", pooled.model,
-                         pooled.rms, pooled.n_samples, pooled.n_series, filled, offset))
+                         pooled.rms, pooled.n_samples, pooled.n_series, filled, offset,
+                         **pooled.diagnostics.to_row(), **everyone))
         pooled_people = [p for p in by_person if p in participants]
         known = [planted_model(planted[p]) for p in pooled_people if p in planted]
         if known and len(known) == len(pooled_people):

@@ -21,6 +21,7 @@ __all__ = [
     "HypothesisTestResult",
     "PairwiseComparison",
     "SphericityResult",
+    "apa_p",
     "format_p",
 ]
 
@@ -28,6 +29,13 @@ TEST_PAIRED_T = "paired t-test"
 TEST_WILCOXON = "Wilcoxon signed-rank test"
 TEST_RM_ANOVA = "repeated-measures ANOVA"
 TEST_FRIEDMAN = "Friedman test"
+TEST_NOT_RUN = "not run"
+ROW_KEYS = ("measure", "conditions", "test", "statistic_name", "statistic", "df", "df1", "df2",
+            "p", "p_method", "effect_size_name", "effect_size", "n", "normality_p",
+            "sphericity_w", "sphericity_p", "epsilon_gg", "epsilon_hf", "p_gg", "p_exact",
+            "p_normal", "effect_size_ci_low", "effect_size_ci_high", "anova_F", "anova_df1",
+            "anova_df2", "result", "excluded", "reason")
+"""Keys of :meth:`HypothesisTestResult.to_row`, in order."""
 
 
 def format_p(p: float) -> str:
@@ -35,6 +43,19 @@ def format_p(p: float) -> str:
     if math.isnan(p):
         return "p = n/a"
     return "p < 0.001" if p < 0.001 else f"p = {p:.3f}"
+
+
+def apa_p(p: float) -> str:
+    """Format a p-value in APA style: ``p = .032``, ``p < .001``, ``p = 1``."""
+    if math.isnan(p):
+        return "p = n/a"
+    if p < 0.001:
+        return "p < .001"
+    return "p = 1" if p >= 0.9995 else f"p = {p:.3f}".replace("0.", ".", 1)
+
+
+def _number(value: float) -> str:
+    return f"{value:.2f}" if abs(value) < 1000 else f"{value:.4g}"
 
 
 def _format_df(df: float | tuple[float, float] | None) -> str:
@@ -129,10 +150,43 @@ class HypothesisTestResult:
     """Wilcoxon: pairs with a non-zero difference (zeros are dropped)."""
     excluded: tuple[str, ...] = ()
     """Subjects dropped for missing values (``nan_policy="omit"``)."""
+    effect_size_ci: tuple[float, float] | None = None
+    """Two-sided 95 % interval of the effect size (:mod:`analysis._stats.effect_sizes`)."""
+    anova_f: float | None = None
+    """The rm-ANOVA F when the Friedman test was chosen (reported with ``p_gg``)."""
+    anova_df: tuple[float, float] | None = None
+    """Its uncorrected degrees of freedom (k − 1, (n − 1)(k − 1))."""
 
     def __iter__(self) -> Iterator[float]:
         """Unpack as ``statistic, p``."""
         return iter((self.statistic, self.p))
+
+    def sentence(self) -> str:
+        """Return the result in APA style with the effect size and its interval.
+
+        E.g. ``t(10) = 3.21, p = .009, d_z = 0.97, 95 % CI [0.25, 1.66]``; a Friedman
+        result chosen for failed sphericity adds the Greenhouse-Geisser-corrected rm-ANOVA.
+        """
+        symbol = {"t": "t", "z": "z", "F": "F", "chi2": "χ²"}[self.statistic_name]
+        df = "" if self.df is None else f"({_format_df(self.df)})"
+        if self.n_nonzero == 0:
+            return f"no difference: all {self.n} differences are zero (z = 0, p = 1)"
+        effect = {"Cohen's d_z": "d_z", "matched-pairs rank-biserial r": "r_rb",
+                  "partial eta^2": "η²_p", "Kendall's W": "W"}.get(self.effect_size_name,
+                                                                   self.effect_size_name)
+        text = (f"{symbol}{df} = {_number(self.statistic)}, {apa_p(self.p)}"
+                + (f" ({self.p_method})" if self.statistic_name == "z" else "")
+                + f", {effect} = {_number(self.effect_size)}")
+        if self.effect_size_ci is not None:
+            low, high = self.effect_size_ci
+            text += f", 95 % CI [{_number(low)}, {_number(high)}]"
+        text += f", n = {self.n}"
+        if (self.anova_f is not None and self.p_gg is not None and self.epsilon_gg is not None
+                and self.anova_df is not None):
+            d1, d2 = (self.epsilon_gg * d for d in self.anova_df)
+            text += (f"; Greenhouse-Geisser rm-ANOVA F({d1:.3g}, {d2:.3g}) = "
+                     f"{_number(self.anova_f)}, {apa_p(self.p_gg)} (ε = {self.epsilon_gg:.2f})")
+        return text
 
     def to_row(self, measure: str | None = None) -> dict[str, object]:
         """Flat dict for the tidy test tables (one row per result).
@@ -165,6 +219,12 @@ class HypothesisTestResult:
             "p_gg": self.p_gg,
             "p_exact": self.p_exact,
             "p_normal": self.p_normal,
+            "effect_size_ci_low": None if self.effect_size_ci is None else self.effect_size_ci[0],
+            "effect_size_ci_high": None if self.effect_size_ci is None else self.effect_size_ci[1],
+            "anova_F": self.anova_f,
+            "anova_df1": None if self.anova_df is None else self.anova_df[0],
+            "anova_df2": None if self.anova_df is None else self.anova_df[1],
+            "result": self.sentence(),
             "excluded": "; ".join(self.excluded),
             "reason": self.reason,
         }
@@ -172,18 +232,41 @@ class HypothesisTestResult:
 
 @dataclass(frozen=True)
 class PairwiseComparison:
-    """One Holm-corrected pairwise post-hoc test."""
+    """One Holm-corrected pairwise post-hoc test, or a pair that could not be tested.
 
-    result: HypothesisTestResult
-    """The paired test of the two conditions (selected by Lilliefors as in ``paired_test``)."""
+    A pair whose paired test cannot be computed (e.g. fewer than 4 subjects for the
+    Lilliefors check) has ``result`` None, ``p_holm`` NaN, ``reject`` False and the reason
+    in ``note``; the omnibus result beside it stands.
+    """
+
+    result: HypothesisTestResult | None
+    """The paired test of the two conditions (selected by Lilliefors as in ``paired_test``),
+    None when it could not be computed."""
     p_holm: float
-    """Holm-adjusted p over all pairs of the family."""
+    """Holm-adjusted p over all pairs of the family (NaN for a pair not tested)."""
     reject: bool
     """True if ``p_holm`` < alpha."""
+    conditions: tuple[str, ...] = ()
+    """The two conditions (taken from ``result`` when not given)."""
+    note: str = ""
+    """Why the pair was not tested (empty when it was)."""
+
+    def __post_init__(self) -> None:
+        if not self.conditions and self.result is not None:
+            object.__setattr__(self, "conditions", self.result.conditions)
 
     def to_row(self, measure: str | None = None) -> dict[str, object]:
-        """Flat dict: the paired test's row plus ``p_holm`` and ``reject``."""
-        return {**self.result.to_row(measure), "p_holm": self.p_holm, "reject": self.reject}
+        """Flat dict: the paired test's row plus ``p_holm`` and ``reject``.
+
+        A pair not tested gives test "not run" with the reason.
+        """
+        if self.result is None:
+            row: dict[str, object] = dict.fromkeys(ROW_KEYS)
+            row.update(measure=measure, conditions=" vs ".join(self.conditions),
+                       test=TEST_NOT_RUN, excluded="", reason=self.note)
+        else:
+            row = self.result.to_row(measure)
+        return {**row, "p_holm": self.p_holm, "reject": self.reject}
 
 
 @dataclass(frozen=True)
@@ -212,11 +295,17 @@ class CorrelationResult:
     """Lower end of the 95 % confidence interval (Fisher z)."""
     ci_high: float
     """Upper end of the 95 % confidence interval (Fisher z)."""
+    n_effective: float | None = None
+    """Effective sample size of autocorrelated series (None: the n pairs are independent)."""
+    p_independent: float | None = None
+    """p as if the pairs were independent (given with ``n_effective``, for comparison)."""
+    p_method: str = "t distribution, n − 2 df (independent pairs)"
+    """How ``p`` and the interval were obtained."""
 
     @property
-    def df(self) -> int:
-        """Degrees of freedom n − 2."""
-        return self.n - 2
+    def df(self) -> float:
+        """Degrees of freedom of the t test of r: n − 2, or n_eff − 2."""
+        return (self.n if self.n_effective is None else self.n_effective) - 2
 
     def __iter__(self) -> Iterator[float]:
         """Unpack as ``r, p``."""

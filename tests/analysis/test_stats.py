@@ -376,8 +376,6 @@ def test_paired_test_input_errors():
         stats.paired_test([1, 2, 3], [2, 3, 5])
     with pytest.raises(StatisticsInputError, match="same length"):
         stats.paired_test([1, 2, 3, 4], [1, 2, 3])
-    with pytest.raises(StatisticsInputError, match="all 5 differences a − b are zero"):
-        stats.paired_test([1, 2, 3, 4, 5], [1, 2, 3, 4, 5])
     with pytest.raises(StatisticsInputError, match=r"missing values \(NaN\) in pairs pair 1"):
         stats.paired_test([1, np.nan, 3, 4, 5], [2, 3, 5, 4, 7])
 
@@ -525,3 +523,178 @@ def test_public_api_is_complete():
     for name in ("cronbach_alpha", "mean_interitem_correlation", "paired_test", "mauchly",
                  "repeated_measures_test"):
         assert name in stats.__all__
+
+
+# ---------------------------------------------------------------- degenerate but clear data
+# (issue 19, cases 1 and 2: each reproduction with the numbers it gives)
+
+
+def test_a_post_hoc_pair_without_differences_keeps_the_omnibus_result():
+    r1 = np.array([7, 6, 8, 5, 7, 6, 9, 7, 6, 8.])
+    data = np.c_[r1, r1, r1 - [1, 2, 1, 1, 2, 1, 1, 3, 1, 2]]
+    omnibus = stats.repeated_measures_test(data)
+    assert omnibus.test == "Friedman test"
+    assert omnibus.statistic == pytest.approx(20.0) and omnibus.df == 2.0
+    assert omnibus.p == pytest.approx(4.54e-05, rel=1e-3)
+    comparison = stats.compare_conditions(data)
+    assert comparison.omnibus == omnibus
+    same, *others = comparison.posthoc
+    assert same.result.p == 1.0 and same.result.statistic == 0.0
+    assert "no difference" in same.result.p_method and not same.reject
+    # every difference of the other pairs is positive: exact p = 2 / 2^10 (all sign flips);
+    # Holm over the three pairs with the identical pair at p = 1 multiplies it by 3
+    assert [o.result.p for o in others] == pytest.approx([2 / 2**10] * 2)
+    assert [o.p_holm for o in others] == pytest.approx([3 * 2 / 2**10] * 2)
+    assert all(o.reject for o in others)
+
+
+def test_post_hoc_pairs_that_cannot_be_tested_are_reported_beside_the_omnibus_test():
+    data = np.array([[1, 2, 3, 4], [2, 3, 4, 6], [0, 1, 3, 5.]])
+    comparison = stats.compare_conditions(data)
+    assert comparison.omnibus.test == "Friedman test"
+    assert comparison.omnibus.p == pytest.approx(0.0293, abs=5e-5)
+    assert comparison.omnibus.statistic == pytest.approx(9.0)
+    assert len(comparison.posthoc) == 6
+    for pair in comparison.posthoc:
+        assert pair.result is None and np.isnan(pair.p_holm) and not pair.reject
+        assert "needs at least 4 pairs, found 3" in pair.note
+        row = pair.to_row("PR")
+        assert row["test"] == "not run" and row["conditions"] == " vs ".join(pair.conditions)
+    assert "6 of them not tested" in comparison.posthoc_reason
+
+
+def test_no_subject_by_condition_variance_is_tested_by_friedman():
+    data = np.random.default_rng(3).normal(5, 1, (8, 1)) + np.array([0, 1, 2])
+    result = stats.repeated_measures_test(data)
+    assert result.test == "Friedman test"
+    assert result.statistic == pytest.approx(16.0) and result.effect_size == pytest.approx(1.0)
+    assert result.p == pytest.approx(math.exp(-16 / 2))   # χ²(2) survival: e^(−χ²/2)
+    assert "no subject × condition variance" in result.reason
+    assert stats.compare_conditions(data).omnibus == result
+
+
+def test_all_zero_differences_mean_no_difference_as_matlab_signrank():
+    a = [1.0, 2.0, 3.0, 4.0, 5.0]
+    for result in (stats.paired_test(a, a), stats.wilcoxon_signed_rank(a, a)):
+        assert result.test == "Wilcoxon signed-rank test"
+        assert (result.statistic, result.p, result.effect_size) == (0.0, 1.0, 0.0)
+        assert result.n_nonzero == 0 and "no difference" in result.reason
+    equal = stats.friedman(np.tile([[2.0], [3.0], [5.0], [1.0]], 3))
+    assert (equal.statistic, equal.p, equal.effect_size) == (0.0, 1.0, 0.0)
+    assert stats.repeated_measures_test(np.tile([[2.0], [3.0], [5.0]], 3)).p == 1.0
+
+
+# ---------------------------------------------------------------- autocorrelated correlation
+# (issue 19, case 4; the false-positive simulation is benchmarks/omi_pmi_autocorrelation.py)
+
+
+def _ar1(rng, n: int, phi: float) -> np.ndarray:
+    x = np.zeros(n + 500)
+    e = rng.standard_normal(n + 500)
+    for k in range(1, x.size):
+        x[k] = phi * x[k - 1] + e[k]
+    return x[500:]
+
+
+def test_effective_sample_size_is_bartletts_sum_of_lag_products():
+    rng = np.random.default_rng(5)
+    x, y = _ar1(rng, 240, 0.8), _ar1(rng, 240, 0.6)
+
+    def acf(v, j):  # the biased estimator, by its definition
+        c = v - v.mean()
+        return float(np.sum(c[:-j] * c[j:]) / np.sum(c * c))
+
+    lags = range(1, 120 + 1)
+    expected = 240 / (1 + 2 * sum(acf(x, j) * acf(y, j) for j in lags))
+    assert stats.effective_sample_size(x, y) == pytest.approx(expected, rel=1e-10)
+
+
+def test_effective_sample_size_of_long_ar1_series_is_the_analytic_one():
+    rng = np.random.default_rng(6)
+    n, phi = 20000, 0.9
+    x, y = _ar1(rng, n, phi), _ar1(rng, n, phi)
+    analytic = n * (1 - phi**2) / (1 + phi**2)         # Bartlett for two AR(1) series
+    assert stats.effective_sample_size(x, y, max_lag=0.01) == pytest.approx(analytic, rel=0.1)
+
+
+def test_autocorrelated_pearson_keeps_r_and_widens_p_and_interval():
+    rng = np.random.default_rng(7)
+    x = _ar1(rng, 300, 0.95)
+    y = 0.3 * x + _ar1(rng, 300, 0.95)
+    plain, adjusted = stats.pearson(x, y), stats.pearson_autocorrelated(x, y)
+    assert adjusted.r == plain.r and adjusted.p_independent == plain.p
+    assert adjusted.n_effective < 60 and adjusted.p > plain.p
+    t = adjusted.r * np.sqrt((adjusted.n_effective - 2) / (1 - adjusted.r**2))
+    assert adjusted.p == pytest.approx(2 * sps.t.sf(abs(t), adjusted.n_effective - 2))
+    assert adjusted.ci_low < plain.ci_low and adjusted.ci_high > plain.ci_high
+    assert "effective sample size" in adjusted.p_method
+    white = stats.pearson_autocorrelated(rng.normal(size=50), rng.normal(size=50))
+    assert white.n_effective <= 50
+
+
+# ---------------------------------------------------------------- effect-size intervals, APA
+
+
+def test_dz_interval_inverts_the_noncentral_t_distribution():
+    rng = np.random.default_rng(21)
+    a = rng.normal(5, 1, 12)
+    b = a - 0.8 + rng.normal(0, 0.6, 12)
+    result = stats.paired_test(a, b)
+    low, high = result.effect_size_ci
+    t, n = result.statistic, 12
+    assert sps.nct.cdf(t, n - 1, low * np.sqrt(n)) == pytest.approx(0.975, abs=1e-8)
+    assert sps.nct.cdf(t, n - 1, high * np.sqrt(n)) == pytest.approx(0.025, abs=1e-8)
+    assert low < result.effect_size < high
+    expected = (f"t(11) = {t:.2f}, p = {result.p:.3f}, d_z = {result.effect_size:.2f}, "
+                f"95 % CI [{low:.2f}, {high:.2f}], n = 12")
+    assert result.sentence() == expected.replace("p = 0.", "p = .")
+
+
+def test_partial_eta_interval_inverts_the_noncentral_f_distribution():
+    data = np.random.default_rng(22).normal(0, 1, (12, 3)) + np.array([0, 0.5, 1])
+    result = stats.rm_anova(data)
+    (df1, df2), (low, high) = result.df, result.effect_size_ci
+    total = df1 + df2 + 1
+
+    def lam(eta):
+        return eta * total / (1 - eta)
+
+    assert sps.ncf.cdf(result.statistic, df1, df2, lam(high)) == pytest.approx(0.025, abs=1e-7)
+    assert low == 0.0 or sps.ncf.cdf(result.statistic, df1, df2, lam(low)) == pytest.approx(
+        0.975, abs=1e-7)
+    assert low <= result.effect_size <= high
+
+
+def test_rank_biserial_interval_is_fisher_z_with_the_rank_se():
+    result = stats.wilcoxon_signed_rank([3, 1, 4, 1, 5, 9, 2, 6.0], [2, 2, 2, 2, 2, 2, 2, 2.0])
+    n = result.n_nonzero
+    se = np.sqrt((2 * n**3 + 3 * n**2 + n) / 6) / (n * (n + 1) / 2)
+    z = np.arctanh(result.effect_size)
+    assert result.effect_size_ci == pytest.approx((np.tanh(z - 1.959964 * se),
+                                                   np.tanh(z + 1.959964 * se)), abs=1e-6)
+
+
+def test_kendall_w_bootstrap_replicates_are_friedman_on_resampled_subjects():
+    from analysis._stats.effect_sizes import _friedman_w
+
+    values = np.random.default_rng(23).normal(0, 1, (9, 4)) + np.array([0, 0.3, 0.6, 0.9])
+    ranks = np.apply_along_axis(sps.rankdata, 1, values)
+    ties = np.zeros(9)
+    picked = np.array([0, 0, 3, 4, 4, 4, 7, 8, 2])
+    weights = np.bincount(picked, minlength=9).astype(float)[np.newaxis]
+    reference = sps.friedmanchisquare(*values[picked].T).statistic / (9 * 3)
+    assert _friedman_w(ranks, ties, weights)[0] == pytest.approx(reference)
+    result = stats.friedman(values)
+    low, high = result.effect_size_ci
+    assert 0 <= low <= result.effect_size <= high <= 1
+
+
+def test_a_friedman_result_for_failed_sphericity_states_the_gg_corrected_anova():
+    r1 = np.array([7, 6, 8, 5, 7, 6, 9, 7, 6, 8.])
+    data = np.c_[r1, r1, r1 - [1, 2, 1, 1, 2, 1, 1, 3, 1, 2]]
+    result = stats.repeated_measures_test(data)
+    anova = stats.rm_anova(data)
+    assert result.anova_f == pytest.approx(anova.statistic) and result.anova_df == anova.df
+    assert result.p_gg == pytest.approx(anova.p_gg)
+    assert "Greenhouse-Geisser rm-ANOVA F(1, 9)" in result.sentence()
+    assert result.to_row()["result"] == result.sentence()

@@ -230,6 +230,11 @@ def test_omi_pmi_correlation_finds_the_dominant_channels(planted_analysis):
         eps = table["max_abs_omi"]
         assert eps.loc[("lat_yaw", "f_y")] > eps.loc[("long_acc", "f_y")]
         assert eps.loc[("long_acc", "f_x")] > eps.loc[("lat_yaw", "f_x")]
+    # the p of autocorrelated 5 Hz courses uses the effective sample size, never more than n
+    tested = corr.dropna(subset=["r"])
+    assert (tested["n_effective"] <= tested["n"]).all()
+    assert (tested["p"] >= tested["p_independent"] - 1e-12).all()
+    assert tested["p_method"].str.contains("effective sample size").all()
 
 
 def test_fitted_rating_model_weights_are_near_the_planted_ones(planted_analysis):
@@ -254,6 +259,7 @@ def test_fitted_rating_model_weights_are_near_the_planted_ones(planted_analysis)
     assert (folds["rms_left_out"] < 1.0).all()
 
 
+@pytest.mark.slow
 def test_zero_offset_option_reaches_the_fit(planted_data):
     analysis = analyze_study(planted_data, AnalysisOptions(offset="zero", n_max=6))
     table = analysis.fits.table
@@ -292,3 +298,45 @@ def test_validity_rows(planted_data, planted_analysis):
     assert validity["r"].between(-1, 1).all()
     gains = validity[validity["kind"] == "max CR vs PR"]
     assert (gains["n"] == len(planted_analysis.included)).all()
+
+
+def test_a_study_without_included_participants_says_so_in_every_table(planted_data):
+    """Issue 19 case 6: no "needs at least 2 conditions, found 0" for an empty study."""
+    people = planted_data.participants.loc[planted_data.participants["analysed"], "participant"]
+    overrides = tuple(parse_override(f"{p}:exclude:test of an empty study") for p in people)
+    analysis = analyze_study(planted_data, AnalysisOptions(overrides=overrides))
+    assert analysis.included == ()
+    for table in (analysis.tests.overall, analysis.tests.sections, analysis.tests.consistency):
+        assert len(table) and (table["test"] == "not run").all()
+        assert (table["reason"] == "no participant to compare: none of the analysed "
+                                   "participants is included").all()
+    assert analysis.validity["note"].str.startswith("no participant").all()
+    assert analysis.omi_pmi.empty and analysis.fits.table.empty
+
+
+def test_the_subset_test_of_chapter_6_6_2_leaves_the_first_repetition_out(planted_data,
+                                                                           planted_analysis):
+    from analysis._measures import repetition_matrix
+    from analysis.stats import compare_conditions
+
+    consistency = planted_analysis.tests.consistency
+    subset = consistency[(consistency["kind"] == "subset") & (consistency["measure"] == "PR")]
+    assert set(subset["condition"]) == set(OPEN) and (subset["conditions"] == "r2 vs r3").all()
+    pr = planted_data.pr[planted_data.pr["block"] == "main"]
+    for row in subset.itertuples():
+        reps = repetition_matrix(pr, "pr", row.condition, list(planted_analysis.included))
+        expected = compare_conditions(reps[["r2", "r3"]], nan_policy="omit").omnibus
+        assert row.p == pytest.approx(expected.p) and row.test == expected.test
+        assert "without the first, ch. 6.6.2" in row.reason
+
+
+def test_per_section_p_values_carry_a_holm_correction_over_the_sections(planted_analysis):
+    from statsmodels.stats.multitest import multipletests
+
+    sections = planted_analysis.tests.sections
+    cr = sections[(sections["kind"] == "omnibus") & sections["measure"].str.startswith("CR ")]
+    assert len(cr) == 10
+    expected = multipletests(cr["p"].astype(float), method="holm")[1]
+    np.testing.assert_allclose(cr["p_family"].astype(float), expected)
+    assert (cr["family"] == "Holm over the 10 sections tested for CR in block main").all()
+    assert (cr["p_family"].astype(float) >= cr["p"].astype(float)).all()
