@@ -30,6 +30,7 @@ from mca_runtime.motion import SimCommand, SimMotion, VehicleMotion, VehicleSamp
 from mca_runtime.simulator.definition import SimulatorDefinition
 
 __all__ = [
+    "MCA_CHECKS",
     "MCA_FACTORIES",
     "McaEvent",
     "McaRun",
@@ -200,6 +201,17 @@ def make_mca(
     return factory(definition, dict(params or {}), manoeuvre)
 
 
+MCA_CHECKS: dict[str, str] = {
+    "filt": "mca_runtime.filter.mca:make_filter_mca",
+    "hyb": "mca_runtime.hybrid.mca:check_hybrid_params",
+    "mpc": "mca_runtime.mpc.config:check_mpc_params",
+    "opt": "mca_runtime.mpc.config:check_opt_params",
+    "off": "mca_runtime.offline.mca:check_offline_params",
+}
+"""Per kind, ``"module:function"`` of ``function(definition, params)`` that raises what its
+factory raises for bad parameters, without the costly part (see :func:`check_params`)."""
+
+
 def check_params(kind: str, definition: SimulatorDefinition,
                  params: Mapping[str, str]) -> None:
     """Check an MCA's parameters as its factory does, without its costly part.
@@ -214,23 +226,8 @@ def check_params(kind: str, definition: SimulatorDefinition,
         The kind is unknown; McaConfigError: a parameter is unknown, malformed or out of
         range (the message names it, the expected and the found value).
     """
-    if kind not in MCA_FACTORIES:
-        known = ", ".join(sorted(MCA_FACTORIES)) or "none"
+    if kind not in MCA_CHECKS:
+        known = ", ".join(sorted(MCA_CHECKS)) or "none"
         raise McaRuntimeError(f"unknown MCA kind {kind!r}; known kinds: {known}")
-    params = dict(params)
-    if kind == "filt":
-        from mca_runtime.filter.mca import make_filter_mca
-
-        make_filter_mca(definition, params)
-    elif kind in ("mpc", "opt"):
-        from mca_runtime.mpc.config import mpc_config
-
-        mpc_config(kind, params)
-    elif kind == "off":
-        from mca_runtime.offline.mca import parse_offline_params
-
-        parse_offline_params(params)
-    else:
-        from mca_runtime.hybrid.mca import parse_hybrid_params
-
-        parse_hybrid_params(params)
+    module_name, function_name = MCA_CHECKS[kind].split(":")
+    getattr(import_module(module_name), function_name)(definition, dict(params))

@@ -389,3 +389,8 @@ def make_hybrid_mca(
         _check_online_driver(database, manoeuvre)
     return HybridMca(definition, database, FilterMca(definition, config.filter),
                      config.matching, config.prepositioning)
+
+
+def check_hybrid_params(definition: SimulatorDefinition, params: Mapping[str, object]) -> None:
+    """Check MCA_HYB's parameters without its database (:data:`mca_runtime.mca.MCA_CHECKS`)."""
+    parse_hybrid_params(params)

@@ -207,3 +207,13 @@ def mpc_config(kind: str, params: Mapping[str, str] | None = None) -> MpcConfig:
         solver=solver,
         time_limit=_number("time_limit_ms", values["time_limit_ms"]) / 1e3,
     )
+
+
+def check_mpc_params(definition: object, params: Mapping[str, str]) -> None:
+    """Check kind ``mpc``'s parameters (:data:`mca_runtime.mca.MCA_CHECKS`)."""
+    mpc_config("mpc", params)
+
+
+def check_opt_params(definition: object, params: Mapping[str, str]) -> None:
+    """Check kind ``opt``'s parameters (:data:`mca_runtime.mca.MCA_CHECKS`)."""
+    mpc_config("opt", params)

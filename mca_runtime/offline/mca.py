@@ -449,3 +449,8 @@ def make_offline_mca(
     solution = solve_offline(definition, vehicle_reference(manoeuvre), manoeuvre.t, config,
                              label=f"MCA off ({manoeuvre.name})")
     return OfflineMca(solution, config, load_offline_weights(config.preset))
+
+
+def check_offline_params(definition: SimulatorDefinition, params: Mapping[str, str]) -> None:
+    """Check MCA_OFF's parameters without solving (:data:`mca_runtime.mca.MCA_CHECKS`)."""
+    parse_offline_params(params)
