@@ -14,7 +14,8 @@ File format (what ``cuelab manoeuvre export`` writes and :func:`import_csv` read
   rest) [m/s²]; ``omega_*`` angular velocity of V in V [rad/s] (ISO 8855, z up); ``x, y, z``
   position in the inertial frame [m]; ``heading`` yaw angle [rad] (continuous); ``speed``
   [m/s]; ``s`` road station [m] (non-decreasing); ``section`` rated-section id (integer,
-  0 = none).
+  0 = none, at most :data:`MAX_SECTION_ID`). A drive lasts at most :data:`MAX_DURATION_S`.
+  The file is UTF-8, with or without a byte-order mark (as spreadsheets save it).
 * Leading ``#`` lines carry the name, the section names (``# section N: NAME``) and notes;
   ids without a name line are named ``section N`` on import. pandas reads the file with
   ``pd.read_csv(path, comment="#")``; spreadsheet programs show the ``#`` lines as text
@@ -49,6 +50,12 @@ COLUMNS: tuple[str, ...] = (
 _TITLE = ("cuelab vehicle motion: SI units (s, m/s², rad/s, m, rad, m/s); frame V at the "
           "driver's head, ISO 8855 z up; f includes gravity (f_z = +9.81 at rest)")
 _SECTION_LINE = re.compile(r"section\s+(\d+)\s*:\s*(.*)")
+
+MAX_SECTION_ID = 999
+"""Largest rated-section id a drive may name (the thesis' courses have 7 to 12)."""
+MAX_DURATION_S = 4 * 3600.0
+"""Longest drive a CSV may hold [s] (a study's drives last minutes; 4 h is 1.44 million
+samples at 100 Hz)."""
 
 
 def export_csv(motion: VehicleMotion, path: str | Path, notes: Sequence[str] = ()) -> Path:
@@ -89,7 +96,7 @@ def _header(path: Path) -> tuple[list[str], int]:
     """Return the ``#`` lines at the top of ``path`` (without ``#``) and their count."""
     lines = []
     try:
-        with open(path, encoding="utf-8") as handle:
+        with open(path, encoding="utf-8-sig") as handle:  # a spreadsheet's byte-order mark
             for line in handle:
                 if not line.startswith("#"):
                     break
@@ -122,7 +129,8 @@ def read_numeric_csv(path: str | Path, required: Sequence[str],
     path = Path(path)
     header, skip = _header(path)
     try:
-        raw = pd.read_csv(path, skiprows=skip, dtype=str, keep_default_na=False)
+        raw = pd.read_csv(path, skiprows=skip, dtype=str, keep_default_na=False,
+                          encoding="utf-8-sig")
     except (pd.errors.ParserError, pd.errors.EmptyDataError) as error:
         message = str(error).replace("\n", " ")
         raise ManoeuvreError(f"{path}: not a readable CSV table ({message})") from None
@@ -177,11 +185,14 @@ def resample_uniform(t: np.ndarray, values: np.ndarray, dt: float = SAMPLE_TIME,
 def _section_names(header: list[str], largest: int, path: Path) -> tuple[tuple[str, ...], str]:
     names: dict[int, str] = {}
     name = path.stem
-    for line in header:
+    for number, line in enumerate(header, start=1):
         if line.startswith("name:"):
             name = line.removeprefix("name:").strip() or name
         match = _SECTION_LINE.fullmatch(line)
         if match:
+            if int(match.group(1)) > MAX_SECTION_ID:
+                raise ManoeuvreError(f"{path} line {number}: section name: expected an id <= "
+                                     f"{MAX_SECTION_ID}, found {match.group(1)}")
             names[int(match.group(1))] = match.group(2).strip()
     count = max([largest, *names])
     return tuple(names.get(i, f"section {i}") for i in range(1, count + 1)), name
@@ -213,6 +224,17 @@ def import_csv(path: str | Path, dt: float = SAMPLE_TIME) -> VehicleMotion:
         raise ManoeuvreError(
             f"{path} line {skip + 2 + row}, column 'section': expected an integer >= 0, "
             f"found {float(section[row]):g}"
+        )
+    if section.max() > MAX_SECTION_ID:
+        row = int(np.argmax(section > MAX_SECTION_ID))
+        raise ManoeuvreError(
+            f"{path} line {skip + 2 + row}, column 'section': expected an id <= "
+            f"{MAX_SECTION_ID}, found {float(section[row]):g}"
+        )
+    if t[-1] - t[0] > MAX_DURATION_S:
+        raise ManoeuvreError(
+            f"{path} line {skip + 1 + t.size}, column 't': expected a drive of at most "
+            f"{MAX_DURATION_S:g} s, found {float(t[-1] - t[0]):g} s from the first time"
         )
     s = table["s"].to_numpy()
     if np.any(np.diff(s) < 0):

@@ -79,6 +79,12 @@ class Rows:
         row = self.conn.execute("SELECT * FROM participants WHERE id = ?",
                                 (participant,)).fetchone()
         if row is None:
+            other_case = self.conn.execute("SELECT id FROM participants WHERE lower(id) = "
+                                           "lower(?)", (participant,)).fetchone()
+            if other_case is not None:
+                raise UnknownParticipantError(
+                    f"{self.db_path}: participant {participant!r}: not enrolled; "
+                    f"{other_case[0]!r} is (ids are written exactly as enrolled)")
             known = [r[0] for r in self.conn.execute(
                 "SELECT id FROM participants ORDER BY enrol_index LIMIT 20")]
             raise UnknownParticipantError(

@@ -215,10 +215,14 @@ class Study:
         person = Demographics(age, gender, experience, mileage_km, licence)
         planted_json = check_planted(synthetic, planted)
         with transaction(self._conn) as conn:
-            if conn.execute("SELECT 1 FROM participants WHERE id = ?", (participant,)).fetchone():
+            same = conn.execute("SELECT id FROM participants WHERE lower(id) = lower(?)",
+                                (participant,)).fetchone()
+            if same is not None:
+                as_ = "" if same[0] == participant else f" as {same[0]!r} (ids differing only " \
+                    "in case name the same person)"
                 raise DuplicateParticipantError(
                     f"{self.db_path}: participant {participant!r}: expected a new id, found it "
-                    "already enrolled (ids are never reused)")
+                    f"already enrolled{as_} (ids are never reused)")
             index = conn.execute("SELECT COUNT(*) FROM participants").fetchone()[0]
             plan = build_plan(self.protocol, study_seed=self.seed, participant=participant,
                               participant_index=index)
@@ -334,8 +338,8 @@ class Study:
             if row["status"] == TrialStatus.RUNNING:
                 raise IllegalTransitionError(
                     f"participant {participant}: trial {row['idx']} is already running (since "
-                    f"{row['started']}); complete or abort it, or call resume_point after a "
-                    "crash")
+                    f"{row['started']}); complete or abort it, or continue with cuelab session "
+                    "resume after a crash")
             motion = self.motion_file(self.protocol.condition(row["condition"]))
             if motion is not None and not motion.is_file():
                 raise RecordingFileError(

@@ -97,6 +97,7 @@ mca = "filt"
 name = "HYB-closed"
 code = "W"
 mca = "hyb"
+params = { reference_course = "thesis-urban-7", reference_drivers = [0, 1, 2, 3, 4] }
 
 [[phases]]
 kind = "training"

@@ -93,6 +93,11 @@ BROKEN_CSV = {
                          r"line 5, column 'section': expected an integer >= 0, found -1"),
     "station going back": (lambda s: s.replace(",1,3,0\n", ",1,0.5,0\n"),
                            r"bad\.csv line 6, column 's': expected a non-decreasing road station"),
+    "huge section id": (lambda s: s.replace(",2,0\n", ",2,1000000000\n"),
+                        r"bad\.csv line 5, column 'section': expected an id <= 999, found 1e\+09"),
+    "huge last time": (lambda s: s.replace("0.04,", "1e9,"),
+                       r"bad\.csv line 7, column 't': expected a drive of at most 14400 s, "
+                       r"found 1e\+09 s"),
     "one row": (lambda s: "\n".join(s.splitlines()[:2]) + "\n",
                 r"bad\.csv: expected at least 2 data rows, found 1"),
     "empty": (lambda s: "", r"bad\.csv: not a readable CSV table"),
@@ -105,6 +110,22 @@ def test_broken_csv_files_give_one_clear_line(tmp_path, case):
     with pytest.raises(ManoeuvreError, match=message) as error:
         import_csv(write_table(tmp_path, edit))
     assert "\n" not in str(error.value)
+
+
+def test_a_huge_section_id_in_a_name_line_is_refused(tmp_path):
+    path = write_table(tmp_path, lambda s: "# section 100000000: far away\n" + s)
+    with pytest.raises(ManoeuvreError, match=r"bad\.csv line 2: section name: expected an id "
+                                             r"<= 999, found 100000000"):
+        import_csv(path)
+
+
+def test_a_csv_saved_with_a_byte_order_mark_reads_as_without(tmp_path, roundabout):
+    plain = export_csv(roundabout, tmp_path / "plain.csv")
+    marked = tmp_path / "marked.csv"
+    marked.write_bytes(b"\xef\xbb\xbf" + plain.read_bytes())
+    with_mark, without = import_csv(marked), import_csv(plain)
+    np.testing.assert_array_equal(with_mark.f, without.f)
+    assert with_mark.section_names == without.section_names and with_mark.name == without.name
 
 
 def test_missing_csv_file(tmp_path):

@@ -39,6 +39,11 @@ def test_enrolment_stores_the_plan_and_demographics(make_study):
         ["planned"] * 10
     with pytest.raises(DuplicateParticipantError, match="'P01': expected a new id"):
         study.enrol_participant("P01")
+    with pytest.raises(DuplicateParticipantError, match="'p01': expected a new id, found it "
+                                                        "already enrolled as 'P01'"):
+        study.enrol_participant("p01")
+    with pytest.raises(UnknownParticipantError, match="'p01': not enrolled; 'P01' is"):
+        study.participant("p01")
     with pytest.raises(sqlite3.IntegrityError, match="never changed"), \
             transaction(study._conn):
         study._conn.execute("UPDATE sessions SET plan_json = '[]'")

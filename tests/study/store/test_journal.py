@@ -155,3 +155,19 @@ def test_overwritten_pages_are_found_before_the_next_drive(make_study):
         stream.write(os.urandom(8192))
     with pytest.raises(StoreLostError, match=r"is damaged \("):
         study.check_store()
+
+
+def test_a_store_that_is_not_a_database_is_called_damaged_with_the_repair_command(make_study):
+    study = make_study()
+    study.enrol_participant("P01")
+    folder = study.directory
+    study.close()
+    for name in ("study.db-wal", "study.db-shm"):
+        (folder / name).unlink(missing_ok=True)
+    (folder / "study.db").write_bytes(os.urandom(8192))
+    with pytest.raises(StoreError, match=r"study.db: the study database is damaged \(file is "
+                                         r"not a database\).*cuelab study repair"):
+        Study.open(folder)
+    assert repair_store(folder).repaired
+    with Study.open(folder) as repaired:
+        assert repaired.participant("P01").status == "enrolled"
