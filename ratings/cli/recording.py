@@ -41,11 +41,18 @@ def register(commands: CommandRegistry) -> None:
     )
     parser.add_argument("file", type=Path, metavar="FILE.mcap", help="the recording")
     parser.add_argument("--json", action="store_true", help="print the report as JSON")
+    parser.add_argument("--unblinded", action="store_true",
+                        help="show a study trial's condition, MCA and MCA configuration (hidden "
+                             "by default: they would unblind the leader)")
     parser.set_defaults(func=_check)
 
 
-def report(recording: Any) -> dict[str, Any]:
-    """Build the check report of a read :class:`ratings.recording.reader.Recording` (JSON-ready)."""
+def report(recording: Any, *, unblinded: bool = False) -> dict[str, Any]:
+    """Build the check report of a read :class:`ratings.recording.reader.Recording` (JSON-ready).
+
+    A study trial's condition, MCA and configuration are left out unless ``unblinded``
+    (:meth:`ratings.recording.metadata.TrialMetadata.blinded`).
+    """
     topics = {}
     for name, frame in recording.topics.items():
         stats = recording.stats[name]
@@ -62,8 +69,11 @@ def report(recording: Any) -> dict[str, Any]:
             "gaps": stats.gaps,
             "missing_samples": stats.missing,
         }
-    metadata = recording.metadata.to_record() if recording.metadata else None
-    mca_config = recording.metadata.mca_config if recording.metadata else None
+    shown = recording.metadata
+    if shown is not None and not unblinded:
+        shown = shown.blinded()
+    metadata = shown.to_record() if shown else None
+    mca_config = shown.mca_config if shown else None
     loss = recording.loss
     return {
         "file": str(recording.path),
@@ -114,6 +124,8 @@ def _text(data: dict[str, Any]) -> str:
     if data["mca_config"]:
         lines.append("MCA configuration: " + json.dumps(data["mca_config"], indent=2,
                                                        sort_keys=True).replace("\n", "\n  "))
+    elif data["metadata"] and data["metadata"]["condition"] == "(blinded)":
+        lines.append("MCA configuration: hidden in a study trial (--unblinded shows it)")
     elif data["metadata"]:
         lines.append("MCA configuration: not recorded (a recording made before issue 17, or "
                      "an external motion)")
@@ -152,7 +164,7 @@ def _check(args: argparse.Namespace) -> int:
     from ratings.recording.reader import read_recording
 
     recording = read_recording(args.file, full_validation=True, warn=False)
-    data = report(recording)
+    data = report(recording, unblinded=args.unblinded)
     status = EXIT_CLEAN if recording.clean else EXIT_DAMAGED
     try:
         print(json.dumps(data, indent=2) if args.json else _text(data), flush=True)

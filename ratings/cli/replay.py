@@ -20,7 +20,7 @@ knob samples, section boundaries, section-wise (SPR) and post-hoc (PR) ratings; 
 lengths against their stroke, velocity and acceleration as a fraction of their limits; a 3-D
 view of tripod and hexapod with the nine legs and the CRP; trial events (supervision
 interventions, deadline misses, aborts), the ratings log and the trial document (participant,
-blinded code — never the condition of a study trial — and repetition).
+blinded code — never the condition of a study trial unless --unblinded — and repetition).
 
 Several files are shown side by side (columns, tabs for more than three), each under its own
 prefix such as /trial_01_K_r1, on the same sim_time. A damaged recording is replayed as far as
@@ -54,13 +54,17 @@ def register(commands: CommandRegistry) -> None:
                         help="simulation time sent per block [s] (default 5)")
     parser.add_argument("--pose-rate", type=float, default=25.0, metavar="HZ",
                         help="rate of the 3-D poses [Hz] (default 25)")
+    parser.add_argument("--unblinded", action="store_true",
+                        help="show a study trial's condition, MCA and MCA configuration too "
+                             "(after the analysis; never while the study's sessions run)")
     parser.set_defaults(func=_replay)
 
 
 def _replay(args: argparse.Namespace) -> int:
     from ratings.replay.rerun import ReplayOptions, replay
 
-    options = ReplayOptions(block_seconds=args.block_seconds, pose_rate_hz=args.pose_rate)
+    options = ReplayOptions(block_seconds=args.block_seconds, pose_rate_hz=args.pose_rate,
+                            unblinded=args.unblinded)
     result = replay(
         args.files,
         save=args.save,

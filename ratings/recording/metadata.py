@@ -13,7 +13,7 @@ import hashlib
 import json
 import re
 from collections.abc import Mapping
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field, fields, replace
 from datetime import UTC, datetime
 from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
@@ -23,6 +23,7 @@ from ratings.recording.topics import WALL_TIME_PATTERN
 
 __all__ = [
     "MCA_CONFIG",
+    "SHOWN_BLINDED",
     "TRIAL_RECORD",
     "Attachment",
     "TrialMetadata",
@@ -36,6 +37,10 @@ TRIAL_RECORD = "trial"
 
 MCA_CONFIG = "mca_config"
 """Extra key of the MCA's resolved configuration (a JSON object as text)."""
+
+SHOWN_BLINDED = ("phase", "kind", "attempt", "loop", "manoeuvre", "simulator", "link",
+                 "drive_process_priority", "cpu_latency_us")
+"""Trial metadata extras a blinded view keeps (none of them names the condition)."""
 
 _SHA256 = re.compile(r"^([0-9a-f]{64})?$")
 _INTEGER_FIELDS = ("session", "trial_index", "repetition")
@@ -157,6 +162,23 @@ class TrialMetadata:
             raise MetadataError(f"trial metadata: {MCA_CONFIG}: expected a JSON object, got "
                                 f"{type(config).__name__}")
         return config
+
+    @property
+    def in_study(self) -> bool:
+        """Whether the trial belongs to a study (its condition then runs under a code)."""
+        return bool(self.study)
+
+    def blinded(self) -> TrialMetadata:
+        """Return the metadata a leader may see during a study: no condition, no MCA.
+
+        For a study trial the condition is replaced by ``"(blinded)"`` and only the extras in
+        :data:`SHOWN_BLINDED` are kept (``mca``, ``mca_params``, ``mca_config``, the motion
+        file would name the condition); any other trial is returned unchanged.
+        """
+        if not self.in_study:
+            return self
+        return replace(self, condition="(blinded)",
+                       extra={k: v for k, v in self.extra.items() if k in SHOWN_BLINDED})
 
     def to_record(self) -> dict[str, str]:
         """Return the string map written as the MCAP metadata record ``trial``."""

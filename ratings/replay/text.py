@@ -3,8 +3,10 @@
 Blinding: when a trial is part of a study, the condition runs under a blinded code and the
 replay shows that code only — the condition name, and metadata extras that could name the
 MCA (``mca``, ``mca_params``, ``mca_config``, ...), are left out of prefixes, titles and the
-trial document. Outside a study the document shows the MCA's resolved configuration
-(``mca_config``: preset, weights, horizons, solver, parameter-file sha256) as a JSON block.
+trial document (:meth:`~ratings.recording.metadata.TrialMetadata.blinded`), unless the replay
+is ``unblinded`` (after the analysis). Otherwise the document shows the MCA's resolved
+configuration (``mca_config``: preset, weights, horizons, solver, parameter-file sha256) as a
+JSON block.
 """
 
 from __future__ import annotations
@@ -22,7 +24,6 @@ from ratings.recording.metadata import MCA_CONFIG, TrialMetadata
 
 __all__ = [
     "EVENT_LEVELS",
-    "SHOWN_IN_STUDY",
     "event_text",
     "posthoc_lines",
     "section_rating_lines",
@@ -43,9 +44,6 @@ EVENT_LEVELS: dict[str, str] = {
     "section_exit": "DEBUG",
 }
 """Text-log level per event kind (Rerun levels); any other kind is ``INFO``."""
-
-SHOWN_IN_STUDY = ("manoeuvre", "simulator")
-"""Metadata extras shown for study trials (the others could unblind the condition)."""
 
 _UNSAFE = re.compile(r"[^A-Za-z0-9_-]+")
 
@@ -112,6 +110,8 @@ def trial_document(
     notes: Sequence[str],
     posthoc: float | None,
     sections: pd.DataFrame,
+    *,
+    unblinded: bool = False,
 ) -> str:
     """Markdown document of a trial: who, which trial, which code, ratings, replay notes.
 
@@ -129,6 +129,8 @@ def trial_document(
         Effective post-hoc rating.
     sections : pandas.DataFrame
         Effective section ratings (index ``section``, column ``value``).
+    unblinded : bool
+        Show a study trial's condition, MCA and configuration too.
     """
     lines = [f"# {trial_title(metadata, path)}", "", "| | |", "|---|---|"]
     lines.append(_row("file", path.name))
@@ -136,30 +138,29 @@ def trial_document(
     if metadata is None:
         lines.append(_row("metadata", "missing"))
     else:
-        study = _in_study(metadata)
+        shown = metadata if unblinded else metadata.blinded()
         lines += [
             _row("study", metadata.study),
             _row("participant", metadata.participant),
             _row("session", metadata.session),
             _row("trial", metadata.trial_index),
             _row("blinded code", metadata.blinded_code),
-        ]
-        if not study:
-            lines.append(_row("condition", metadata.condition))
-        lines += [
+            _row("condition", shown.condition),
             _row("repetition", metadata.repetition),
             _row("synthetic participant", "yes" if metadata.synthetic else "no"),
             _row("wall-clock start", metadata.wall_clock_start),
             _row("software", metadata.software_version),
         ]
-        for key, value in sorted(metadata.extra.items()):
-            if key != MCA_CONFIG and (not study or key in SHOWN_IN_STUDY):
+        for key, value in sorted(shown.extra.items()):
+            if key != MCA_CONFIG:
                 lines.append(_row(key, value))
-        config = metadata.mca_config
+        config = shown.mca_config
         if config is not None:
-            lines += ["", "## MCA configuration", ""]
-            lines += (["hidden: it would unblind the condition"] if study else
-                      ["```json", json.dumps(config, indent=2, sort_keys=True), "```"])
+            lines += ["", "## MCA configuration", "", "```json",
+                      json.dumps(config, indent=2, sort_keys=True), "```"]
+        elif metadata.mca_config is not None:
+            lines += ["", "## MCA configuration", "",
+                      "hidden: it would unblind the condition (replay --unblinded shows it)"]
     lines += ["", "## Ratings", "", f"post-hoc rating (PR): {_number(posthoc)}", ""]
     if len(sections):
         lines += ["| section | rating (SPR) |", "|---|---|"]

@@ -97,11 +97,14 @@ class ReplayOptions:
         Rate of the 3-D poses and legs [Hz], decimated from the 100 Hz command.
     viewer_timeout_s : float
         How long to wait for a viewer to take the data [s] before giving up.
+    unblinded : bool
+        Show a study trial's condition, MCA and configuration (after the analysis).
     """
 
     block_seconds: float = 5.0
     pose_rate_hz: float = 25.0
     viewer_timeout_s: float = 30.0
+    unblinded: bool = False
 
     def __post_init__(self) -> None:
         for name in ("block_seconds", "pose_rate_hz", "viewer_timeout_s"):
@@ -494,6 +497,7 @@ def build_trial(
     document = trial_document(
         recording.metadata, recording.path, recording.duration, b.notes,
         recording.effective_posthoc_rating(), recording.effective_section_ratings(),
+        unblinded=options.unblinded,
     )
     b.static.append((b.path("info"), rr.TextDocument(document, media_type=rr.MediaType.MARKDOWN)))
     return TrialReplay(

@@ -5,9 +5,11 @@ import sys
 import pytest
 
 from cuelab.cli import main
+from ratings.recording.metadata import MCA_CONFIG, TrialMetadata
+from ratings.recording.recorder import Recorder
 from tests import REPO
 from tests.ratings.recording.golden.make_golden import GOLDEN, GOLDEN_FORMAT_1
-from tests.ratings.trial_data import record_trial
+from tests.ratings.trial_data import CALIBRATION, record_trial, trial_messages
 
 
 @pytest.fixture
@@ -70,3 +72,24 @@ def test_both_formats_are_checked(golden, version, capsys):
     report = json.loads(capsys.readouterr().out)
     assert report["format_version"] == version and report["clean"]
     assert report["topics"]["/sim/command"]["messages"] == 120
+
+
+def test_a_study_trial_is_checked_blinded_unless_asked(tmp_path, capsys):
+    path = tmp_path / "study-trial.mcap"
+    metadata = TrialMetadata(study="s", participant="P1", trial_index=3, condition="MCA_HYB",
+                             blinded_code="W", extra={"mca": "hyb", "manoeuvre": "training",
+                                                      MCA_CONFIG: json.dumps({"preset": "D.6"})})
+    with Recorder(path, metadata, knob_calibration=CALIBRATION) as rec:
+        for topic, message in trial_messages(3.0):
+            rec.write(topic, message)
+    assert main(["recording", "check", str(path)]) == 0
+    out = capsys.readouterr().out
+    assert "condition (blinded) (code W)" in out and "hidden in a study trial" in out
+    assert "HYB" not in out and "hyb" not in out and "D.6" not in out
+    assert main(["recording", "check", str(path), "--json"]) == 0
+    blinded = json.loads(capsys.readouterr().out)
+    assert blinded["metadata"]["condition"] == "(blinded)" and "mca" not in blinded["metadata"]
+    assert blinded["metadata"]["manoeuvre"] == "training" and blinded["mca_config"] is None
+    assert main(["recording", "check", str(path), "--unblinded"]) == 0
+    out = capsys.readouterr().out
+    assert "condition MCA_HYB (code W)" in out and '"preset": "D.6"' in out

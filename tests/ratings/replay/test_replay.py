@@ -12,6 +12,7 @@ import uuid
 from pathlib import Path
 
 import numpy as np
+import pandas as pd
 import pyarrow as pa
 import pytest
 from rerun.chunk import RrdReader
@@ -24,13 +25,13 @@ from mca_runtime.simulator.kinematics import crp_position
 from mca_runtime.vestibular.dynamics import perceive
 from mca_runtime.vestibular.models import MPC_OTOLITH, MPC_SEMICIRCULAR
 from ratings.exceptions import RecordingError, ReplayError
-from ratings.recording.metadata import TrialMetadata
+from ratings.recording.metadata import MCA_CONFIG, TrialMetadata
 from ratings.recording.reader import read_recording
 from ratings.recording.topics import t_to_ns
 from ratings.replay.rerun import ReplayOptions, replay
 from ratings.replay.scene import leg_end_points
 from ratings.replay.signals import pair_on_union, perceived, section_spans, sim_time_ns
-from ratings.replay.text import trial_labels
+from ratings.replay.text import trial_document, trial_labels
 from tests.ratings.replay_trial import CALIBRATION, study_metadata, write_trial
 
 SECONDS = 10.0
@@ -283,6 +284,19 @@ def test_events_with_levels_and_the_trial_document_is_blinded(trials, rows):
     assert "| manoeuvre | synthetic |" in document
     assert "post-hoc rating (PR): 12.5" in document
     assert "| 1 | 3.5 |" in document  # effective section rating after the correction
+
+
+def test_the_trial_document_names_the_condition_and_mca_only_unblinded():
+    metadata = study_metadata(DIM, extra={"mca": "mpc", "manoeuvre": "synthetic",
+                                          MCA_CONFIG: '{"preset": "d3-tuned"}'})
+    sections = pd.DataFrame({"value": []}, index=pd.Index([], name="section"))
+    blinded = trial_document(metadata, Path("t.mcap"), 1.0, [], None, sections)
+    assert "| condition | (blinded) |" in blinded and "mpc" not in blinded
+    assert "d3-tuned" not in blinded and "replay --unblinded shows it" in blinded
+    unblinded = trial_document(metadata, Path("t.mcap"), 1.0, [], None, sections,
+                               unblinded=True)
+    assert "| condition | mpc |" in unblinded and "| mca | mpc |" in unblinded
+    assert '"preset": "d3-tuned"' in unblinded
 
 
 def _blueprint(path: Path) -> tuple[list[tuple[str, str, str]], list[str]]:
