@@ -16,7 +16,7 @@ import os
 import threading
 from collections.abc import Callable
 
-from mca_runtime.emulator.config import EmulatorConfig
+from mca_runtime.emulator.config import EmulatorConfig, EmulatorSummary
 from mca_runtime.emulator.server import Emulator
 from mca_runtime.motion import VehicleMotion
 from mca_runtime.simulator.definition import SimulatorDefinition
@@ -40,6 +40,8 @@ def _serve(config: EmulatorConfig, definition: SimulatorDefinition,
     emulator.request_stop()
     serving.join()
     emulator.close()
+    with contextlib.suppress(OSError):  # the parent is gone: nobody wants the summary
+        conn.send(emulator.summary())
 
 
 class EmulatorProcess:
@@ -67,13 +69,21 @@ class EmulatorProcess:
         self.port: int = self._conn.recv()
         """UDP port the emulator listens on (127.0.0.1)."""
 
-    def stop(self) -> None:
-        """Ask the child to stop and wait for it (terminated if it does not within 5 s)."""
+    def stop(self) -> EmulatorSummary | None:
+        """Ask the child to stop, wait for it and return its summary.
+
+        The child is terminated if it does not stop within 5 s; the summary is None then.
+        """
+        summary = None
         if self._process.is_alive():
             with contextlib.suppress(OSError):  # the child is gone already
                 self._conn.send("stop")
+            if self._conn.poll(5.0):
+                with contextlib.suppress(EOFError, OSError):
+                    summary = self._conn.recv()
             self._process.join(5.0)
             if self._process.is_alive():
                 self._process.terminate()
                 self._process.join()
         self._conn.close()
+        return summary

@@ -285,8 +285,13 @@ class Session:
             self._bridge.close()
             self._bridge = None
         if self._emulator is not None:
-            self._emulator.stop()
+            summary = self._emulator.stop()
             self._emulator = None
+            if summary is not None and summary.faults:
+                faults = ", ".join(f"{name} ×{n}" for name, n in sorted(summary.faults.items()))
+                self.console.say(f"the session's emulator reported faults in {summary.runs} "
+                                 f"drive(s): {faults}; a fault that ended a drive is in that "
+                                 "trial's abort and recording, the others changed nothing")
         if self._knob is not None:
             self._knob.close()
             self._knob = None
