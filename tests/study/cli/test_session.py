@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import pytest
+
 from cuelab.cli import main
 from study.store.folder import Study
 from study.synthetic.participant import PlantedParameters, draw_planted
@@ -27,6 +29,7 @@ randomization = "full"
 """ + PEARSON_EXCLUSION
 
 
+@pytest.mark.slow
 def test_a_synthetic_participant_is_enrolled_and_run_from_the_command_line(tmp_path, capsys):
     source = tmp_path / "cli.toml"
     source.write_text(PROTOCOL, encoding="utf-8")

@@ -46,6 +46,7 @@ def _events(recording, kind: str) -> list:
                                       strict=True) if k == kind]
 
 
+@pytest.mark.slow
 def test_a_fast_synthetic_session_runs_the_plan_once_and_every_recording_is_valid(
         small_session):
     study, result, output = small_session
